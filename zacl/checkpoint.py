@@ -1,0 +1,56 @@
+"""Checkpoints as plain ``.npz`` files (no pickle), written atomically.
+
+A checkpoint stores the leaves of a pytree under their key paths. Loading needs a template
+of the same structure (built from the run's saved config), which also checks every shape
+and dtype, so a checkpoint from another configuration is refused instead of misread.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+
+import jax
+import numpy as np
+
+
+def _flatten(tree):
+    flat, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    return [(jax.tree_util.keystr(p), np.asarray(x)) for p, x in flat], treedef
+
+
+def save(path: str, tree, meta: dict | None = None) -> None:
+    """Write ``tree`` (and a JSON ``meta`` dict) to ``path`` atomically."""
+    items, _ = _flatten(jax.device_get(tree))
+    arrays = {f"leaf{i:05d}": x for i, (_, x) in enumerate(items)}
+    arrays["__paths__"] = np.array([p for p, _ in items])
+    arrays["__meta__"] = np.array(json.dumps(meta or {}))
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".ckpt-", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load(path: str, template):
+    """Read a checkpoint into the structure of ``template``; returns ``(tree, meta)``."""
+    with np.load(path, allow_pickle=False) as z:
+        paths = list(z["__paths__"])
+        meta = json.loads(str(z["__meta__"]))
+        leaves = [z[f"leaf{i:05d}"] for i in range(len(paths))]
+    items, treedef = _flatten(template)
+    if [p for p, _ in items] != paths:
+        raise ValueError(f"{path}: checkpoint structure does not match this configuration")
+    for (p, want), got in zip(items, leaves, strict=True):
+        if want.shape != got.shape or want.dtype != got.dtype:
+            raise ValueError(f"{path}: {p} is {got.dtype}{got.shape}, expected "
+                             f"{want.dtype}{want.shape}")
+    return jax.tree_util.tree_unflatten(treedef, leaves), meta

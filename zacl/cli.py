@@ -1,0 +1,187 @@
+"""Command line: ``zacl train`` and ``zacl bench``.
+
+Every bad value is reported as one line naming the option, with exit status 2, before
+anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from zacl.config import ALGOS, ConfigError, TrainConfig, apply_overrides, validate
+
+EPILOG_TRAIN = """\
+examples:
+  zacl train predator-prey --algo zacl --steps 2000000 --out runs/zacl
+  zacl train predator-prey --algo mappo --steps 2e6 --seeds 3 --out runs/mappo \\
+      --set num_envs=200 --set env.num_obstacles=3
+  zacl train --resume runs/zacl --steps 4000000
+
+--set keys (paper Table 2 defaults; see docs/config.md):
+{keys}
+  env.NAME=VALUE          environment parameter, e.g. env.num_predators=2, env.horizon=100
+
+Ctrl-C writes a checkpoint and prints the command that resumes the run.
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _config_keys_help() -> str:
+    lines = []
+    for f in dataclasses.fields(TrainConfig):
+        if f.name in ("env", "env_kwargs", "algo"):
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        lines.append(f"  {f.name + '=' + str(default):<24}")
+    # three per line keeps the help short
+    return "\n".join("".join(lines[i:i + 3]).rstrip() for i in range(0, len(lines), 3))
+
+
+def _steps(text: str) -> int:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of env steps, got {text!r}") from None
+    if v != v or v < 1 or v > 1e13:
+        raise argparse.ArgumentTypeError(f"must be a positive number of env steps, got {text}")
+    return int(v)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from zacl.envs import registered
+
+    p = _Parser(prog="zacl", description="ZACL: automatic curricula for two-team zero-sum "
+                "multi-agent RL, in JAX. Train, resume and benchmark from the command line.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    t = sub.add_parser(
+        "train", help="train ZACL or MAPPO on a registered environment (or resume a run)",
+        description="Train ZACL (MAPPO + value-ensemble curriculum) or plain MAPPO. Shows a "
+        "progress bar, writes DIR/config.json, DIR/metrics.jsonl, DIR/checkpoint.npz, "
+        "DIR/summary.json (and TensorBoard events in DIR/tb if tensorboardX is installed), "
+        "then prints an evaluation against random opponents.",
+        epilog=EPILOG_TRAIN.format(keys=_config_keys_help()),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    t.add_argument("env", nargs="?", metavar="ENV",
+                   help=f"environment name: {', '.join(registered())}")
+    t.add_argument("--algo", choices=ALGOS, default=None,
+                   help="zacl (curriculum on, 3 critics per team) or mappo (no curriculum, one "
+                   "critic); default zacl")
+    t.add_argument("--steps", type=_steps, default=None, metavar="N",
+                   help="env steps per seed to train for (a new run: default 2e6; with "
+                   "--resume: the new total, default the run's own). One step = one joint "
+                   "step of one environment; rounded up to whole iterations")
+    t.add_argument("--seeds", type=_positive_int, default=1, metavar="S",
+                   help="independent seeds trained at once (vmapped), default 1")
+    t.add_argument("--out", metavar="DIR", help="run directory (must be new or empty)")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value (repeatable); keys listed below")
+    t.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
+    t.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
+    t.add_argument("--no-eval", action="store_true",
+                   help="skip the evaluation against random opponents at the end")
+
+    b = sub.add_parser("bench", help="measure env and training throughput on this machine",
+                       description="Raw env steps/s (random actions) at several batch sizes, "
+                       "training env steps/s (compile time apart) for mappo and zacl with the "
+                       "paper's settings, and peak memory.")
+    b.add_argument("--env", default="predator-prey", help="environment, default predator-prey")
+    b.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions (for smoke tests)")
+    return p
+
+
+def _fail(prog: str, msg: str) -> int:
+    print(f"{prog}: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _train(args) -> int:
+    from zacl import envs
+    from zacl.train import Run, RunDirError, check_new_run_dir, format_summary, load_run, train
+
+    prog = "zacl train"
+    try:
+        if args.resume:
+            if args.env or args.algo or args.out or args.set or args.seeds != 1:
+                return _fail(prog, "--resume: give only --steps with --resume (the run's own "
+                             "config is used)")
+            run = load_run(args.resume, args.steps)
+            resume = True
+        else:
+            if not args.env:
+                return _fail(prog, "ENV: give an environment name (or --resume DIR)")
+            if not args.out:
+                return _fail(prog, "--out: give a run directory")
+            if args.env not in envs.registered():
+                return _fail(prog, f"ENV: unknown env {args.env!r} (registered: "
+                             f"{', '.join(envs.registered())})")
+            cfg = TrainConfig(env=args.env, algo=args.algo or "zacl")
+            cfg = apply_overrides(cfg, args.set)
+            validate(cfg)
+            check_new_run_dir(args.out)
+            try:
+                run = Run(cfg, args.seeds, args.steps or 2_000_000, args.out)
+            except (TypeError, ValueError) as e:
+                if isinstance(e, ConfigError):
+                    raise
+                raise ConfigError("--set env.*", str(e)) from None
+            resume = False
+        validate(run.cfg)
+        if resume:
+            done = _checkpoint_iteration(run)
+            if done >= run.total_iters:
+                print(f"{run.out} already holds {done * run.trainer.steps_per_iteration:,} env "
+                      f"steps (>= {run.total_steps:,}); nothing to do")
+                return 0
+    except (ConfigError, RunDirError) as e:
+        return _fail(prog, str(e))
+    try:
+        summary = train(run, resume=resume, progress=not args.no_progress,
+                        evaluate=not args.no_eval)
+    except KeyboardInterrupt:
+        return 130
+    print(format_summary(run, summary))
+    return 0
+
+
+def _checkpoint_iteration(run) -> int:
+    import numpy as np
+
+    with np.load(run.path("checkpoint.npz"), allow_pickle=False) as z:
+        return int(json.loads(str(z["__meta__"]))["iteration"])
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "train":
+        return _train(args)
+    if args.command == "bench":
+        from zacl.bench import main as bench_main
+
+        return bench_main(args)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

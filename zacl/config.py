@@ -1,0 +1,171 @@
+"""Training configuration: one flat, frozen dataclass; every field settable by ``--set``.
+
+Static fields (shapes, loop lengths) and traced hyper-parameters live side by side here;
+the learner reads them once when it builds its pure functions and never mutates them.
+Environment parameters travel in ``env_kwargs`` and are set with ``--set env.NAME=VALUE``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+ALGOS = ("zacl", "mappo")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    env: str = "predator-prey"
+    env_kwargs: dict = field(default_factory=dict)
+    algo: str = "zacl"
+    seed: int = 0
+    # MAPPO (paper Table 2)
+    num_envs: int = 100
+    rollout_len: int = 0  # 0 = the env's horizon
+    lr: float = 5e-4
+    adam_eps: float = 1e-5
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    max_grad_norm: float = 20.0
+    value_coef: float = 1.0
+    entropy_coef: float = 0.01
+    clip_eps: float = 0.2
+    value_clip_eps: float = 0.2
+    huber_delta: float = 10.0
+    epochs: int = 4
+    minibatches: int = 2
+    hidden: tuple = (64, 64)
+    ensemble: int = 0  # critics per team; 0 = by algo (zacl 3, mappo 1)
+    # ZACL curriculum (paper Table 2, SPEC 2)
+    curriculum: bool | None = None  # None = by algo (on for zacl, off for mappo)
+    p_exp: float = 0.7
+    capacity: int = 2000
+    delta: float = 1.0
+    score: str = "variance"  # variance | td | gae
+    score_team: str = "both"  # both | team0 | team1
+    rescore: str = "latest"  # latest | running_average | stale
+    max_insert: int = 256  # candidates accepted per iteration at most
+    score_floor: float = 1e-8
+    # host loop
+    iters_per_call: int = 10  # iterations scanned inside one jitted call
+    checkpoint_every: int = 50  # iterations between checkpoints
+    devices: int = 1  # shard the seed axis over this many devices
+
+    def resolved(self) -> TrainConfig:
+        """Fill the algo-dependent defaults (ensemble size, curriculum switch)."""
+        zacl = self.algo == "zacl"
+        ens = self.ensemble or (3 if zacl else 1)
+        cur = zacl if self.curriculum is None else self.curriculum
+        return dataclasses.replace(self, ensemble=ens, curriculum=cur)
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        d = dict(d)
+        if "hidden" in d:
+            d["hidden"] = tuple(d["hidden"])
+        return cls(**d)
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; ``option`` names the offending option."""
+
+    def __init__(self, option: str, message: str):
+        super().__init__(f"{option}: {message}")
+        self.option = option
+
+
+def _parse_value(text: str, current):
+    if isinstance(current, bool) or current is None:
+        low = text.lower()
+        if low in ("true", "1", "yes", "on"):
+            return True
+        if low in ("false", "0", "no", "off"):
+            return False
+        if current is None and low in ("none", "auto"):
+            return None
+        raise ValueError(f"expected true/false, got {text!r}")
+    if isinstance(current, int):
+        return int(text)
+    if isinstance(current, float):
+        return float(text)
+    if isinstance(current, tuple):
+        return tuple(int(x) for x in text.replace("(", "").replace(")", "").split(",") if x)
+    return text
+
+
+def _parse_env_value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    return text
+
+
+def apply_overrides(cfg: TrainConfig, items: list[str]) -> TrainConfig:
+    """Apply ``key=value`` strings; ``env.NAME=VALUE`` goes to ``env_kwargs``."""
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    updates: dict = {}
+    env_kwargs = dict(cfg.env_kwargs)
+    for item in items:
+        if "=" not in item:
+            raise ConfigError("--set", f"expected key=value, got {item!r}")
+        key, text = item.split("=", 1)
+        key = key.strip()
+        if key.startswith("env."):
+            env_kwargs[key[4:]] = _parse_env_value(text)
+            continue
+        settable = names - {"env", "env_kwargs", "algo"}
+        if key not in settable:
+            known = ", ".join(sorted(settable))
+            raise ConfigError("--set", f"unknown key {key!r} (known: {known}, env.*)")
+        try:
+            updates[key] = _parse_value(text, getattr(cfg, key))
+        except ValueError as e:
+            raise ConfigError(f"--set {key}", str(e)) from None
+    return dataclasses.replace(cfg, env_kwargs=env_kwargs, **updates)
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Raise :class:`ConfigError` naming the first bad option."""
+    from zacl.curriculum.scores import SCORE_TEAMS, SCORES
+
+    if cfg.algo not in ALGOS:
+        raise ConfigError("--algo", f"unknown algo {cfg.algo!r} (choose from {', '.join(ALGOS)})")
+    positive = ["num_envs", "epochs", "minibatches", "iters_per_call", "checkpoint_every",
+                "devices", "max_insert"]
+    for name in positive:
+        if getattr(cfg, name) < 1:
+            raise ConfigError(f"--set {name}", f"must be >= 1, got {getattr(cfg, name)}")
+    if cfg.rollout_len < 0:
+        raise ConfigError("--set rollout_len", "must be >= 0 (0 = env horizon)")
+    if cfg.ensemble < 0:
+        raise ConfigError("--set ensemble", "must be >= 1 (0 = by algo)")
+    if not 0.0 <= cfg.p_exp <= 1.0:
+        raise ConfigError("--set p_exp", f"must lie in [0, 1], got {cfg.p_exp}")
+    if cfg.capacity < 1:
+        raise ConfigError("--set capacity", f"must be >= 1, got {cfg.capacity}")
+    if cfg.delta < 0:
+        raise ConfigError("--set delta", f"must be >= 0, got {cfg.delta}")
+    if cfg.lr <= 0:
+        raise ConfigError("--set lr", f"must be > 0, got {cfg.lr}")
+    if not 0 <= cfg.gamma <= 1 or not 0 <= cfg.gae_lambda <= 1:
+        raise ConfigError("--set gamma", "gamma and gae_lambda must lie in [0, 1]")
+    if cfg.score not in SCORES:
+        raise ConfigError("--set score", f"must be one of {', '.join(SCORES)}")
+    if cfg.score_team not in SCORE_TEAMS:
+        raise ConfigError("--set score_team", f"must be one of {', '.join(SCORE_TEAMS)}")
+    if cfg.rescore not in ("latest", "running_average", "stale"):
+        raise ConfigError("--set rescore", "must be latest, running_average or stale")
+    if not cfg.hidden or any(h < 1 for h in cfg.hidden):
+        raise ConfigError("--set hidden", "needs one or more positive layer sizes, e.g. 64,64")
+    if cfg.ensemble and cfg.resolved().curriculum and cfg.score == "variance" \
+            and cfg.ensemble < 2:
+        raise ConfigError("--set ensemble", "the variance score needs an ensemble of >= 2")

@@ -1,0 +1,136 @@
+"""A fixed-capacity, jittable buffer of initial states (paper Alg. 2).
+
+The buffer is a pytree (:class:`StateBuffer`) plus pure functions. Empty slots hold
+score ``-inf`` and ``valid = False``. One update is:
+
+1. :func:`rescore` every stored state with the latest ensemble;
+2. :func:`insert` the visited states of the last rollout: a candidate enters only if its
+   Euclidean distance (on the env's state vector) to every stored state, and to every other
+   candidate entering with it, exceeds ``delta``;
+3. when the buffer is over capacity, the lowest scores are evicted (inside :func:`insert`).
+
+Batched insertion differs from Alg. 2's one-at-a-time loop in one detail: a candidate is
+tested against the buffer as it was before this batch's evictions, so a candidate close to
+a state that this very batch evicts is refused. At most ``max_insert`` candidates (drawn at
+random among the far-enough ones) enter per call, which keeps shapes static.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class StateBuffer:
+    states: object  # env state pytree, every leaf with leading axis K
+    vecs: jax.Array  # (K, d) state vectors for the distance test
+    scores: jax.Array  # (K,) -inf where empty
+    valid: jax.Array  # (K,) bool
+
+    @property
+    def capacity(self) -> int:
+        return self.scores.shape[0]
+
+    @property
+    def size(self):
+        return jnp.sum(self.valid.astype(jnp.int32))
+
+
+def init_buffer(example_state, vec_dim: int, capacity: int) -> StateBuffer:
+    """An empty buffer shaped after one env state (``example_state``)."""
+    if capacity < 1:
+        raise ValueError(f"buffer capacity must be >= 1, got {capacity}")
+    states = jax.tree.map(
+        lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_state
+    )
+    return StateBuffer(
+        states=states,
+        vecs=jnp.zeros((capacity, vec_dim), jnp.float32),
+        scores=jnp.full((capacity,), -jnp.inf, jnp.float32),
+        valid=jnp.zeros((capacity,), bool),
+    )
+
+
+def rescore(buf: StateBuffer, new_scores, mode: str = "latest", alpha: float = 0.5):
+    """Replace stored scores by ``new_scores`` (K,), computed with the latest critics.
+
+    ``mode``: ``latest`` (Alg. 2), ``running_average`` (``(1 - alpha) * old + alpha * new``)
+    or ``stale`` (keep the insertion-time score). Empty slots stay ``-inf``.
+    """
+    if mode == "latest":
+        s = new_scores
+    elif mode == "running_average":
+        s = (1 - alpha) * buf.scores + alpha * new_scores
+    elif mode == "stale":
+        s = buf.scores
+    else:
+        raise ValueError(f"unknown rescore mode {mode!r}")
+    return buf.replace(scores=jnp.where(buf.valid, s, -jnp.inf))
+
+
+def _sq_dists(a, b):
+    """Pairwise squared Euclidean distances (N, d) x (M, d) -> (N, M), clipped at 0."""
+    d2 = jnp.sum(a**2, -1)[:, None] + jnp.sum(b**2, -1)[None, :] - 2.0 * a @ b.T
+    return jnp.maximum(d2, 0.0)
+
+
+def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert: int,
+           mask=None):
+    """Offer N candidates (``states`` leaves with leading N, ``vecs`` (N, d), ``scores`` (N,)).
+
+    ``mask`` (N,) marks the candidates that may be offered at all (e.g. non-terminal ones).
+    Returns ``(new_buffer, n_inserted)`` where ``n_inserted`` counts candidates accepted by
+    the distance test (some may be evicted at once if their score is the lowest).
+    """
+    n = vecs.shape[0]
+    c = min(max_insert, n)
+    delta2 = jnp.float32(delta) ** 2
+    ok = jnp.ones((n,), bool) if mask is None else mask
+    d2 = jnp.where(buf.valid[None, :], _sq_dists(vecs, buf.vecs), jnp.inf)
+    far = ok & (jnp.min(d2, axis=1) > delta2)
+    # Up to c far-enough candidates, in random order.
+    prio = jnp.where(far, jax.random.uniform(key, (n,)), -1.0)
+    top_p, idx = jax.lax.top_k(prio, c)
+    chosen = top_p >= 0.0
+    cv = vecs[idx]
+    dc = _sq_dists(cv, cv)
+
+    def greedy(accepted, i):
+        clash = jnp.any(accepted & (dc[i] <= delta2))
+        acc_i = chosen[i] & ~clash
+        return accepted.at[i].set(acc_i), None
+
+    accepted, _ = jax.lax.scan(greedy, jnp.zeros((c,), bool), jnp.arange(c))
+    # Pool the stored states with the accepted ones; keep the K best scores.
+    new_scores = jnp.where(accepted, scores[idx], -jnp.inf)
+    pool_scores = jnp.concatenate([buf.scores, new_scores])
+    pool_valid = jnp.concatenate([buf.valid, accepted])
+    # Valid entries always beat empty ones, whatever their score.
+    rank_key = jnp.where(pool_valid, pool_scores, -jnp.inf)
+    rank_key = jnp.where(pool_valid & jnp.isneginf(pool_scores), jnp.finfo(jnp.float32).min,
+                         rank_key)
+    _, keep = jax.lax.top_k(rank_key, buf.capacity)
+    pool_states = jax.tree.map(lambda s, x: jnp.concatenate([s, x[idx]]), buf.states, states)
+    new_buf = StateBuffer(
+        states=jax.tree.map(lambda x: x[keep], pool_states),
+        vecs=jnp.concatenate([buf.vecs, cv])[keep],
+        scores=pool_scores[keep],
+        valid=pool_valid[keep],
+    )
+    new_buf = new_buf.replace(scores=jnp.where(new_buf.valid, new_buf.scores, -jnp.inf))
+    return new_buf, jnp.sum(accepted.astype(jnp.int32))
+
+
+def sample_indices(buf: StateBuffer, key, n: int, floor: float = 1e-8):
+    """``n`` indices drawn with probability proportional to ``score + floor`` over valid slots.
+
+    Inverse-CDF sampling (one uniform per draw). With an empty buffer the result is
+    meaningless; callers check ``buf.size > 0``.
+    """
+    w = jnp.where(buf.valid, jnp.maximum(buf.scores, 0.0) + floor, 0.0)
+    cdf = jnp.cumsum(w)
+    u = jax.random.uniform(key, (n,)) * cdf[-1]
+    idx = jnp.searchsorted(cdf, u, side="right")
+    return jnp.minimum(idx, buf.capacity - 1)

@@ -1,0 +1,166 @@
+"""The environment protocol every zacl game implements.
+
+A zacl environment is a two-team zero-sum game with discrete actions. The object holds only
+static configuration (counts, sizes, horizon); every method is a pure function of its
+arguments, so a single environment is written once and batched with ``jax.vmap``.
+
+Agents are laid out team by team: agents ``0 .. team_sizes[0]-1`` form team 0, the rest
+team 1. Rewards are per team (shape ``(2,)``), and the library checks they sum to zero.
+
+What a new game implements (see :class:`TeamEnv`):
+
+- ``sample_initial_state(key)``: a draw from the default initial distribution rho_0;
+- ``step_env(key, state, actions)``: one transition *without* reset, returning
+  ``(next_state, team_rewards, terminated, truncated, info)``;
+- ``observe(state)``: per-agent observations ``(num_agents, obs_dim)``;
+- ``global_state(state)``: the critic's input ``(global_dim,)``;
+- ``state_vector(state)``: the flat vector the curriculum's distance test uses;
+- ``check_state(state)``: host-side validation of a user-supplied state.
+
+The base class builds ``reset``, ``reset_to_state`` and ``step`` (with automatic reset to a
+*supplied* state) on top of those, so every episode start inside a rollout can come from
+the curriculum.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+State = Any  # a pytree of arrays (usually a flax.struct.dataclass)
+
+
+class StepResult(NamedTuple):
+    """What ``TeamEnv.step`` returns for one environment."""
+
+    obs: jax.Array  # (num_agents, obs_dim), of the state after any automatic reset
+    state: State  # the state after any automatic reset
+    reward: jax.Array  # (2,) team rewards of this transition
+    terminated: jax.Array  # () bool: the episode ended in a terminal state (no bootstrap)
+    truncated: jax.Array  # () bool: the episode hit its time limit (bootstrap the value)
+    final_global: jax.Array  # (global_dim,) critic input of the pre-reset next state
+    info: dict
+
+
+class InvalidStateError(ValueError):
+    """A state handed to ``reset_to_state`` is malformed or outside the game."""
+
+
+class TeamEnv(abc.ABC):
+    """Base class of two-team zero-sum environments with discrete actions."""
+
+    #: registry name, set by subclasses
+    name: str = "env"
+    #: number of agents in team 0 and team 1
+    team_sizes: tuple[int, int]
+    #: number of discrete actions per agent
+    num_actions: int
+    #: per-agent observation length
+    obs_dim: int
+    #: critic input length
+    global_dim: int
+    #: length of ``state_vector``
+    state_vector_dim: int
+    #: episode length limit (a truncation, not a termination)
+    horizon: int
+    #: human-readable team names, e.g. ("predator", "prey")
+    team_names: tuple[str, str] = ("team0", "team1")
+
+    # ---- to implement -------------------------------------------------------------------
+    @abc.abstractmethod
+    def sample_initial_state(self, key: jax.Array) -> State: ...
+
+    @abc.abstractmethod
+    def step_env(self, key: jax.Array, state: State, actions: jax.Array):
+        """One transition without reset: ``(next_state, reward, terminated, truncated, info)``."""
+
+    @abc.abstractmethod
+    def observe(self, state: State) -> jax.Array: ...
+
+    @abc.abstractmethod
+    def global_state(self, state: State) -> jax.Array: ...
+
+    @abc.abstractmethod
+    def state_vector(self, state: State) -> jax.Array: ...
+
+    @abc.abstractmethod
+    def check_state(self, state: State) -> None:
+        """Raise :class:`InvalidStateError` if ``state`` is not a valid state of this game."""
+
+    # ---- provided -----------------------------------------------------------------------
+    @property
+    def num_agents(self) -> int:
+        return self.team_sizes[0] + self.team_sizes[1]
+
+    @property
+    def team_slices(self) -> tuple[slice, slice]:
+        n0 = self.team_sizes[0]
+        return slice(0, n0), slice(n0, self.num_agents)
+
+    def reset(self, key: jax.Array) -> tuple[jax.Array, State]:
+        state = self.sample_initial_state(key)
+        return self.observe(state), state
+
+    def reset_to_state(self, state: State, validate: bool = True) -> tuple[jax.Array, State]:
+        """Start an episode from ``state``.
+
+        With ``validate`` (the default) the state is checked on the host first and a
+        malformed state (wrong shapes, NaN, outside the arena) raises
+        :class:`InvalidStateError`. Inside jitted code pass ``validate=False``.
+        """
+        if validate:
+            self.check_state(state)
+        return self.observe(state), state
+
+    def step(
+        self, key: jax.Array, state: State, actions: jax.Array, reset_state: State
+    ) -> StepResult:
+        """Step, and if the episode ended restart it from ``reset_state``."""
+        next_state, reward, terminated, truncated, info = self.step_env(key, state, actions)
+        done = jnp.logical_or(terminated, truncated)
+        final_global = self.global_state(next_state)
+        state_out = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
+        return StepResult(
+            self.observe(state_out), state_out, reward, terminated, truncated, final_global, info
+        )
+
+    def episode_start(self, state: State) -> State:
+        """Turn a visited state into the start of a new episode (e.g. reset its clock).
+
+        The curriculum stores visited states through this, so that an episode restarted from
+        the buffer gets the full horizon. The default is the identity.
+        """
+        return state
+
+    def state_spec(self) -> State:
+        """A state of the right shapes and dtypes (``jax.ShapeDtypeStruct`` leaves)."""
+        return jax.eval_shape(self.sample_initial_state, jax.random.PRNGKey(0))
+
+
+def check_state_shapes(env: TeamEnv, state: State) -> None:
+    """Compare a state's tree structure, shapes and dtypes against ``env.state_spec()``."""
+    spec = env.state_spec()
+    try:
+        leaves, treedef = jax.tree.flatten(state)
+    except Exception as e:  # pragma: no cover - flatten rarely fails
+        raise InvalidStateError(f"{env.name}: state is not a pytree: {e}") from e
+    spec_leaves, spec_def = jax.tree.flatten(spec)
+    if treedef != spec_def:
+        raise InvalidStateError(
+            f"{env.name}: state has structure {treedef}, expected {spec_def}"
+        )
+    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(spec)[0]]
+    for path, leaf, want in zip(paths, leaves, spec_leaves, strict=True):
+        shape = np.shape(leaf)
+        if tuple(shape) != tuple(want.shape):
+            raise InvalidStateError(
+                f"{env.name}: state field {path} has shape {tuple(shape)}, "
+                f"expected {tuple(want.shape)}"
+            )
+        if jnp.issubdtype(want.dtype, jnp.floating) and not isinstance(leaf, jax.core.Tracer):
+            if not np.all(np.isfinite(np.asarray(leaf))):
+                raise InvalidStateError(f"{env.name}: state field {path} holds NaN or inf")

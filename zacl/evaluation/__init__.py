@@ -1,0 +1,1 @@
+"""Evaluation: playing policies against random or frozen opponents."""

@@ -1,0 +1,64 @@
+"""Play trained or random teams against each other from the default initial distribution."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from zacl.envs.base import TeamEnv
+from zacl.networks import Actor
+
+
+def make_play(env: TeamEnv, hidden, episodes: int):
+    """A jitted ``play(key, actor_params, use_policy) -> per-episode team returns (E, 2)``.
+
+    ``actor_params`` is a tuple of the two teams' actor parameters; ``use_policy`` (2,) bool
+    says per team whether it acts with its policy (sampled) or uniformly at random.
+    Episodes start from the env's default distribution and run to the end of the horizon
+    (or termination).
+    """
+    actors = [Actor(env.obs_dim, n, env.num_actions, hidden) for n in env.team_sizes]
+
+    def act(key, actor_params, use_policy, obs):
+        out = []
+        for i, sl in enumerate(env.team_slices):
+            k1, k2 = jax.random.split(jax.random.fold_in(key, i))
+            logits = actors[i].logits(actor_params[i], obs[:, sl])
+            pol = jax.random.categorical(k1, logits)
+            rnd = jax.random.randint(k2, pol.shape, 0, env.num_actions)
+            out.append(jnp.where(use_policy[i], pol, rnd))
+        return jnp.concatenate(out, axis=1)
+
+    def play(key, actor_params, use_policy):
+        k0, key = jax.random.split(key)
+        state = jax.vmap(env.sample_initial_state)(jax.random.split(k0, episodes))
+        obs = jax.vmap(env.observe)(state)
+
+        def step(carry, k):
+            state, obs, ret, alive = carry
+            ka, ke = jax.random.split(k)
+            a = act(ka, actor_params, use_policy, obs)
+            nxt, r, term, trunc, _ = jax.vmap(env.step_env)(
+                jax.random.split(ke, episodes), state, a)
+            ret = ret + r * alive[:, None]
+            alive = alive * (1.0 - (term | trunc).astype(jnp.float32))
+            return (nxt, jax.vmap(env.observe)(nxt), ret, alive), None
+
+        init = (state, obs, jnp.zeros((episodes, 2)), jnp.ones((episodes,)))
+        (_, _, ret, _), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
+        return ret
+
+    return jax.jit(play)
+
+
+def versus_random(env: TeamEnv, hidden, actor_params, key, episodes: int = 1000) -> dict:
+    """Team-0 returns for trained-vs-random, random-vs-random and random-vs-trained play."""
+    play = make_play(env, hidden, episodes)
+    out = {}
+    for name, use in (("trained_vs_random", (True, False)), ("random_vs_random", (False, False)),
+                      ("random_vs_trained", (False, True))):
+        ret = np.asarray(play(key, actor_params, jnp.array(use)))
+        out[name] = {"team0_return_mean": float(ret[:, 0].mean()),
+                     "team0_return_std": float(ret[:, 0].std()), "episodes": episodes}
+    return out

@@ -1,0 +1,1 @@
+"""MAPPO: rollout, GAE, value normalisation and the clipped PPO update."""

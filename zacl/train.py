@@ -1,0 +1,303 @@
+"""The host loop around the pure iteration: progress, logs, checkpoints, resume, Ctrl-C.
+
+A run directory holds:
+
+- ``config.json``: the fully resolved configuration, seeds and step budget;
+- ``metrics.jsonl``: one JSON object per log point (one per jitted call);
+- ``checkpoint.npz``: the whole vmapped training state (plain arrays, no pickle), written
+  atomically every ``checkpoint_every`` iterations, at the end and on Ctrl-C;
+- ``summary.json``: written at the end (env steps, wall time, throughput, evaluation);
+- ``tb/``: TensorBoard events when ``tensorboardX`` is installed.
+
+Resuming continues exactly: the iteration is a pure function of the checkpointed state, so
+N steps and then a resume to 2N gives the same parameters as 2N in one go.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from zacl import __version__, checkpoint
+from zacl.config import ConfigError, TrainConfig, validate
+from zacl.envs import make
+from zacl.learner.mappo import Trainer
+
+CONFIG_FILE, METRICS_FILE, CKPT_FILE, SUMMARY_FILE = (
+    "config.json", "metrics.jsonl", "checkpoint.npz", "summary.json")
+
+
+class RunDirError(ValueError):
+    """The output directory cannot be used (holds another run, or is not a zacl run)."""
+
+
+@dataclasses.dataclass
+class Run:
+    """Everything the host loop needs for one run directory."""
+
+    cfg: TrainConfig
+    seeds: int
+    total_steps: int
+    out: str
+
+    def __post_init__(self):
+        self.env = make(self.cfg.env, **self.cfg.env_kwargs)
+        self.trainer = Trainer(self.env, self.cfg)
+        self.cfg = self.trainer.cfg  # resolved
+        spi = self.trainer.steps_per_iteration
+        self.total_iters = max(1, math.ceil(self.total_steps / spi))
+        self.mesh = None
+        if self.cfg.devices > 1:
+            devs = jax.devices()
+            if len(devs) < self.cfg.devices:
+                raise ConfigError("--set devices", f"asked for {self.cfg.devices} devices, "
+                                  f"{len(devs)} available (on the CPU set XLA_FLAGS="
+                                  "--xla_force_host_platform_device_count=N)")
+            if self.seeds % self.cfg.devices:
+                raise ConfigError("--seeds", f"{self.seeds} seeds cannot be split evenly over "
+                                  f"{self.cfg.devices} devices")
+            self.mesh = Mesh(np.array(devs[: self.cfg.devices]), ("seeds",))
+
+    # ---- pure parts, batched over seeds ---------------------------------------------------
+    def init_state(self):
+        keys = jax.vmap(jax.random.PRNGKey)(self.cfg.seed + jnp.arange(self.seeds))
+        return self._place(jax.jit(jax.vmap(self.trainer.init))(keys))
+
+    def _place(self, ts):
+        if self.mesh is None:
+            return ts
+        return jax.device_put(ts, NamedSharding(self.mesh, PartitionSpec("seeds")))
+
+    def chunk_fn(self):
+        """One jitted ``f(state, n) -> (state, metrics)`` running ``n <= iters_per_call``
+        iterations for every seed. The loop has a fixed length with the iterations past ``n``
+        skipped by ``lax.cond``, so a run compiles once whatever its step budget; metrics
+        come back as (seeds, iters_per_call) arrays of which the first ``n`` columns count.
+        """
+        k = self.cfg.iters_per_call
+        step = jax.vmap(self.trainer.iterate)
+        metric_shapes = jax.eval_shape(step, self.init_state())[1]
+
+        def body(ts, i, n):
+            def skip(ts):
+                return ts, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), metric_shapes)
+
+            return jax.lax.cond(i < n, step, skip, ts)
+
+        def chunk(ts, n):
+            ts, metrics = jax.lax.scan(lambda c, i: body(c, i, n), ts, jnp.arange(k))
+            return ts, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)
+
+        return jax.jit(chunk)
+
+    # ---- files ----------------------------------------------------------------------------
+    def path(self, name: str) -> str:
+        return os.path.join(self.out, name)
+
+    def config_record(self) -> dict:
+        return {"zacl_version": __version__, "config": dataclasses.asdict(self.cfg),
+                "seeds": self.seeds, "total_steps": self.total_steps,
+                "steps_per_iteration": self.trainer.steps_per_iteration}
+
+
+def check_new_run_dir(out: str) -> None:
+    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+        raise RunDirError(f"--out: {out} already exists and is not empty (use --resume {out} "
+                          "to continue the run there, or pick another directory)")
+
+
+def load_run(out: str, total_steps: int | None = None) -> Run:
+    """Rebuild a :class:`Run` from ``out/config.json`` (for resume and evaluation)."""
+    cpath = os.path.join(out, CONFIG_FILE)
+    if not os.path.isfile(cpath) or not os.path.isfile(os.path.join(out, CKPT_FILE)):
+        raise RunDirError(f"--resume: {out} is not a zacl run directory (no {CONFIG_FILE} "
+                          f"and {CKPT_FILE})")
+    with open(cpath) as f:
+        rec = json.load(f)
+    cfg = TrainConfig.from_dict(rec["config"])
+    return Run(cfg, rec["seeds"], total_steps or rec["total_steps"], out)
+
+
+def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
+                n_steps: int) -> dict:
+    """Reduce the stacked metrics of one call (seeds, iters) to one JSON record."""
+    m = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
+    rec = {"iteration": iteration, "env_steps": iteration * run.trainer.steps_per_iteration,
+           "wall_s": round(wall, 3), "sps": round(n_steps / dt, 1)}
+    episodes = m.pop("episodes").sum(axis=1)  # per seed
+    per_seed = {}
+    for name in run.env.team_names:
+        ret = m.pop(f"{name}/return_sum").sum(axis=1) / np.maximum(episodes, 1)
+        rec[f"{name}_return"] = float(ret.mean())
+        per_seed[f"{name}_return"] = [float(x) for x in ret]
+    rec["episodes"] = float(episodes.sum())
+    from_buffer = m.pop("from_buffer").sum(axis=1)
+    rec["from_buffer_frac"] = float((from_buffer / np.maximum(episodes, 1)).mean())
+    if run.cfg.curriculum:
+        last = {k: m.pop(k)[:, -1] for k in ("buffer/size", "buffer/mean_score")}
+        rec["buffer_size"] = float(last["buffer/size"].mean())
+        rec["buffer_mean_score"] = float(last["buffer/mean_score"].mean())
+        per_seed["buffer_size"] = [float(x) for x in last["buffer/size"]]
+    else:
+        rec["buffer_size"], rec["buffer_mean_score"] = 0.0, 0.0
+    for k, v in m.items():
+        rec[k] = float(v.mean())
+    rec["per_seed"] = per_seed
+    return rec
+
+
+def _progress(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="step", unit_scale=True, disable=not enabled,
+                dynamic_ncols=True, smoothing=0.3)
+
+
+def _writer(out: str):
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(os.path.join(out, "tb"))
+
+
+def _truncate_metrics(path: str, iteration: int) -> None:
+    """Drop log records past the checkpoint (written after it, before an interruption)."""
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        lines = [ln for ln in f if ln.strip() and json.loads(ln)["iteration"] <= iteration]
+    with open(path, "w") as f:
+        f.writelines(lines)
+
+
+def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool = True,
+          log=print) -> dict:
+    """Run (or resume) training to ``run.total_steps``; returns the summary dict."""
+    validate(run.cfg)
+    os.makedirs(run.out, exist_ok=True)
+    template = run.init_state()
+    done_iters, wall_before = 0, 0.0
+    if resume:
+        ts, meta = checkpoint.load(run.path(CKPT_FILE), template)
+        ts = run._place(jax.tree.map(jnp.asarray, ts))
+        done_iters, wall_before = int(meta["iteration"]), float(meta["wall_s"])
+        _truncate_metrics(run.path(METRICS_FILE), done_iters)
+    else:
+        ts = template
+    with open(run.path(CONFIG_FILE), "w") as f:
+        json.dump(run.config_record(), f, indent=2)
+    spi = run.trainer.steps_per_iteration
+    writer = _writer(run.out)
+    bar = _progress(run.total_iters * spi, done_iters * spi, progress)
+    t_compile = time.perf_counter()
+    chunk = run.chunk_fn().lower(ts, jnp.int32(1)).compile()
+    compile_s = time.perf_counter() - t_compile
+    start = t_compile  # wall time includes compilation
+    it, last_ckpt, steady_steps, steady_time = done_iters, done_iters, 0, 0.0
+
+    def save():
+        checkpoint.save(run.path(CKPT_FILE), ts, {
+            "iteration": it, "env_steps": it * spi,
+            "wall_s": wall_before + time.perf_counter() - start})
+
+    interrupted = False
+    try:
+        with open(run.path(METRICS_FILE), "a") as mf:
+            while it < run.total_iters:
+                k = min(run.cfg.iters_per_call, run.total_iters - it)
+                t0 = time.perf_counter()
+                new_ts, metrics = chunk(ts, jnp.int32(k))
+                jax.block_until_ready(new_ts)
+                metrics = {name: np.asarray(v)[:, :k] for name, v in metrics.items()}
+                dt = time.perf_counter() - t0
+                ts, it = new_ts, it + k
+                steady_steps += k * spi * run.seeds
+                steady_time += dt
+                rec = _log_record(run, it, metrics, wall_before + time.perf_counter() - start,
+                                  dt, k * spi * run.seeds)
+                mf.write(json.dumps(rec) + "\n")
+                mf.flush()
+                if writer is not None:
+                    for key, val in rec.items():
+                        if isinstance(val, float):
+                            writer.add_scalar(key, val, rec["env_steps"])
+                bar.update(k * spi)
+                names = run.env.team_names
+                bar.set_postfix_str(
+                    f"sps={rec['sps']:.0f} {names[0]}={rec[f'{names[0]}_return']:.1f} "
+                    f"{names[1]}={rec[f'{names[1]}_return']:.1f} buf={rec['buffer_size']:.0f}")
+                if it - last_ckpt >= run.cfg.checkpoint_every:
+                    save()
+                    last_ckpt = it
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+    save()
+    if interrupted:
+        log(f"interrupted: checkpoint at {it * spi} env steps written to {run.path(CKPT_FILE)}; "
+            f"continue with: zacl train --resume {run.out}")
+        raise KeyboardInterrupt
+    wall = wall_before + time.perf_counter() - start
+    summary = {
+        "env": run.cfg.env, "algo": run.cfg.algo, "seeds": run.seeds,
+        "env_steps": it * spi, "env_steps_all_seeds": it * spi * run.seeds, "iterations": it,
+        "wall_s": round(wall, 2), "compile_s": round(compile_s, 2),
+        "sps": round(steady_steps / steady_time, 1) if steady_time else None,
+    }
+    if evaluate:
+        summary["eval"] = evaluate_run(run, ts)
+    with open(run.path(SUMMARY_FILE), "w") as f:
+        json.dump(summary, f, indent=2)
+    return summary
+
+
+def evaluate_run(run: Run, ts, episodes: int = 1000) -> dict:
+    """Versus-random evaluation of every seed's actors (team 0 returns)."""
+    from zacl.evaluation.play import versus_random
+
+    per_seed = []
+    for s in range(run.seeds):
+        params = jax.tree.map(lambda x, s=s: x[s], ts.actor_params)
+        per_seed.append(versus_random(run.env, run.cfg.hidden, params,
+                                      jax.random.PRNGKey(10_000 + s), episodes))
+    out = {}
+    for name in per_seed[0]:
+        vals = np.array([p[name]["team0_return_mean"] for p in per_seed])
+        out[name] = {"team0_return_mean": float(vals.mean()),
+                     "team0_return_std_over_seeds": float(vals.std()),
+                     "per_seed": [float(v) for v in vals], "episodes_per_seed": episodes}
+    return out
+
+
+def format_summary(run: Run, summary: dict) -> str:
+    names = run.env.team_names
+    lines = [f"{run.cfg.algo} on {run.cfg.env}: {summary['env_steps']:,} env steps x "
+             f"{run.seeds} seed(s) in {summary['wall_s']:.0f} s "
+             f"({summary['sps'] or 0:,.0f} env steps/s after {summary['compile_s']:.0f} s "
+             "of compilation)"]
+    ev = summary.get("eval")
+    if ev:
+        n = ev["trained_vs_random"]["episodes_per_seed"]
+        lines.append(f"{names[0]} return per episode, {n} episodes from the default start "
+                     "distribution (mean over seeds):")
+        rows = (("trained_vs_random", f"trained {names[0]} vs random {names[1]}"),
+                ("random_vs_random", f"random {names[0]} vs random {names[1]}"),
+                ("random_vs_trained", f"random {names[0]} vs trained {names[1]}"))
+        for key, label in rows:
+            e = ev[key]
+            lines.append(f"  {label:<32} {e['team0_return_mean']:8.1f}  "
+                         f"(std over seeds {e['team0_return_std_over_seeds']:.1f})")
+    lines.append(f"logs: {run.out}/metrics.jsonl   summary: {run.out}/summary.json")
+    return "\n".join(lines)
