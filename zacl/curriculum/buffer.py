@@ -78,8 +78,11 @@ def _sq_dists(a, b):
 
 def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert: int,
            mask=None):
-    """Offer N candidates (``states`` leaves with leading N, ``vecs`` (N, d), ``scores`` (N,)).
+    """Offer N candidates (``states`` leaves with leading N, ``vecs`` (N, d)).
 
+    ``scores`` is either an (N,) array or a function mapping a batch of candidate states
+    (leading axis ``min(max_insert, N)``) to their scores; the function form scores only the
+    candidates that passed the distance test, which is much cheaper when N is large.
     ``mask`` (N,) marks the candidates that may be offered at all (e.g. non-terminal ones).
     Returns ``(new_buffer, n_inserted)`` where ``n_inserted`` counts candidates accepted by
     the distance test (some may be evicted at once if their score is the lowest).
@@ -104,7 +107,9 @@ def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert
 
     accepted, _ = jax.lax.scan(greedy, jnp.zeros((c,), bool), jnp.arange(c))
     # Pool the stored states with the accepted ones; keep the K best scores.
-    new_scores = jnp.where(accepted, scores[idx], -jnp.inf)
+    chosen_states = jax.tree.map(lambda x: x[idx], states)
+    cand_scores = scores(chosen_states) if callable(scores) else scores[idx]
+    new_scores = jnp.where(accepted, cand_scores, -jnp.inf)
     pool_scores = jnp.concatenate([buf.scores, new_scores])
     pool_valid = jnp.concatenate([buf.valid, accepted])
     # Valid entries always beat empty ones, whatever their score.
@@ -112,7 +117,7 @@ def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert
     rank_key = jnp.where(pool_valid & jnp.isneginf(pool_scores), jnp.finfo(jnp.float32).min,
                          rank_key)
     _, keep = jax.lax.top_k(rank_key, buf.capacity)
-    pool_states = jax.tree.map(lambda s, x: jnp.concatenate([s, x[idx]]), buf.states, states)
+    pool_states = jax.tree.map(lambda s, x: jnp.concatenate([s, x]), buf.states, chosen_states)
     new_buf = StateBuffer(
         states=jax.tree.map(lambda x: x[keep], pool_states),
         vecs=jnp.concatenate([buf.vecs, cv])[keep],

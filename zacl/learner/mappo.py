@@ -327,21 +327,25 @@ class Trainer:
         cand_states = jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), traj.state)
         cand_states = jax.vmap(env.episode_start)(cand_states)
         cand_vecs = jax.vmap(env.state_vector)(cand_states)
+        vglob = jax.vmap(env.global_state)
+        k_ins, k_def = jax.random.split(key)
         if cfg.score == "variance":
-            stored_glob = jax.vmap(env.global_state)(buf.states)
-            buf = cbuf.rescore(buf, self.variance_scores(ts, stored_glob), cfg.rescore)
-            cand_scores = self.variance_scores(ts, traj.glob).reshape(n)
+            buf = cbuf.rescore(buf, self.variance_scores(ts, vglob(buf.states)), cfg.rescore)
+            cand_scores = lambda states: self.variance_scores(ts, vglob(states))  # noqa: E731
         else:  # TD / GAE scores are properties of a trajectory: stored scores stay stale
             cand_scores = cscores.combine_teams(jnp.stack(raw_scores), cfg.score_team).reshape(n)
-        buf, inserted = cbuf.insert(buf, key, cand_states, cand_vecs, cand_scores, cfg.delta,
+        buf, inserted = cbuf.insert(buf, k_ins, cand_states, cand_vecs, cand_scores, cfg.delta,
                                     cfg.max_insert)
-        valid = buf.valid.astype(jnp.float32)
-        size = jnp.sum(valid)
+        size = jnp.sum(buf.valid.astype(jnp.float32))
         mean_score = jnp.sum(jnp.where(buf.valid, buf.scores, 0.0)) / jnp.maximum(size, 1.0)
-        fresh = jnp.mean(cand_scores)
-        return ts.replace(buffer=buf), {"buffer/size": size, "buffer/mean_score": mean_score,
-                                        "buffer/inserted": inserted.astype(jnp.float32),
-                                        "buffer/visited_mean_score": fresh}
+        metrics = {"buffer/size": size, "buffer/mean_score": mean_score,
+                   "buffer/inserted": inserted.astype(jnp.float32)}
+        if cfg.score == "variance":
+            # The same score on fresh draws from rho_0, for comparison with the buffer's.
+            fresh = jax.vmap(env.sample_initial_state)(jax.random.split(k_def, self.B))
+            metrics["buffer/default_mean_score"] = jnp.mean(self.variance_scores(ts,
+                                                                                 vglob(fresh)))
+        return ts.replace(buffer=buf), metrics
 
     # ---- one iteration --------------------------------------------------------------------
     def iterate(self, ts: TrainState):

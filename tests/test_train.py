@@ -1,0 +1,169 @@
+"""The host loop: run directory, metrics, checkpoints, exact resume, Ctrl-C, several devices."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from zacl import checkpoint
+from zacl.config import TrainConfig, apply_overrides
+from zacl.train import Run, load_run, train
+
+FAST = ["num_envs=8", "rollout_len=16", "epochs=1", "minibatches=2", "hidden=16",
+        "capacity=64", "max_insert=16", "delta=0.3", "iters_per_call=3", "checkpoint_every=1",
+        "env.horizon=12"]
+
+
+def fast_cfg(algo="zacl", extra=()):
+    return apply_overrides(TrainConfig(algo=algo), FAST + list(extra))
+
+
+def params_of(out):
+    run = load_run(str(out))
+    ts, meta = checkpoint.load(run.path("checkpoint.npz"), run.init_state())
+    return ts, meta
+
+
+@pytest.fixture(scope="module")
+def resumed_pair(tmp_path_factory):
+    """Run A: 4 iterations, then resumed to 8. Run B: 8 iterations in one go."""
+    base = tmp_path_factory.mktemp("resume")
+    spi = 8 * 16
+    a, b = base / "a", base / "b"
+    train(Run(fast_cfg(), 2, 4 * spi, str(a)), progress=False, evaluate=False)
+    first_half = params_of(a)
+    train(load_run(str(a), 8 * spi), resume=True, progress=False, evaluate=False)
+    train(Run(fast_cfg(), 2, 8 * spi, str(b)), progress=False, evaluate=False)
+    return a, b, first_half
+
+
+def test_resume_is_exact(resumed_pair):
+    a, b, (half, half_meta) = resumed_pair
+    ts_a, meta_a = params_of(a)
+    ts_b, meta_b = params_of(b)
+    assert half_meta["iteration"] == 4
+    assert meta_a["iteration"] == meta_b["iteration"] == 8
+    for x, y in zip(jax.tree.leaves(ts_a), jax.tree.leaves(ts_b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # and training really changed the parameters between the halves
+    moved = [not np.array_equal(x, y) for x, y in
+             zip(jax.tree.leaves(half.actor_params), jax.tree.leaves(ts_a.actor_params),
+                 strict=True)]
+    assert any(moved)
+
+
+def test_run_directory_contents(resumed_pair):
+    a, b, _ = resumed_pair
+    rec = json.loads((b / "config.json").read_text())
+    assert rec["config"]["ensemble"] == 3 and rec["config"]["curriculum"] is True
+    assert rec["config"]["env_kwargs"] == {"horizon": 12}
+    assert rec["seeds"] == 2
+    lines = [json.loads(x) for x in (b / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in lines] == [3, 6, 8]
+    for r in lines:
+        for key in ("env_steps", "sps", "predator_return", "prey_return", "buffer_size",
+                    "buffer_mean_score"):
+            assert np.isfinite(r[key]), key
+        assert r["predator_return"] == pytest.approx(-r["prey_return"])
+        assert len(r["per_seed"]["predator_return"]) == 2
+        assert 0 < r["buffer_size"] <= 64
+    assert lines[-1]["env_steps"] == 8 * 8 * 16
+    summary = json.loads((b / "summary.json").read_text())
+    assert summary["env_steps"] == 8 * 8 * 16 and summary["wall_s"] > 0
+    # the resumed run's log continues where the first part stopped, without duplicates
+    its = [json.loads(x)["iteration"] for x in (a / "metrics.jsonl").read_text().splitlines()]
+    assert its == sorted(set(its)) and its[-1] == 8
+
+
+def test_checkpoint_refuses_other_config(resumed_pair, tmp_path):
+    a, _, _ = resumed_pair
+    other = Run(fast_cfg(extra=["hidden=8"]), 2, 100, str(tmp_path / "o"))
+    with pytest.raises(ValueError, match="expected|structure"):
+        checkpoint.load(os.path.join(a, "checkpoint.npz"), other.init_state())
+
+
+def test_checkpoint_is_not_pickle(resumed_pair):
+    a, _, _ = resumed_pair
+    with np.load(os.path.join(a, "checkpoint.npz"), allow_pickle=False) as z:
+        assert all(z[k].dtype != object for k in z.files)
+
+
+def test_mappo_run_has_no_buffer(tmp_path):
+    s = train(Run(fast_cfg("mappo"), 1, 2 * 8 * 16, str(tmp_path / "m")), progress=False,
+              evaluate=True)
+    assert s["algo"] == "mappo"
+    assert set(s["eval"]) == {"trained_vs_random", "random_vs_random", "random_vs_trained"}
+    rec = json.loads((tmp_path / "m" / "metrics.jsonl").read_text().splitlines()[-1])
+    assert rec["buffer_size"] == 0 and rec["from_buffer_frac"] == 0
+
+
+def _run_cli(args, env=None, **kw):
+    return subprocess.Popen([sys.executable, "-m", "zacl.cli", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def test_ctrl_c_writes_checkpoint_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    sets = [x for s in FAST if not s.startswith("checkpoint_every") for x in ("--set", s)]
+    p = _run_cli(["train", "predator-prey", "--steps", "1e6", "--out", str(out),
+                  "--no-progress", "--set", "checkpoint_every=100000", *sets])
+    metrics = out / "metrics.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (metrics.exists() and metrics.read_text().strip()):
+        time.sleep(0.5)
+    assert metrics.exists(), p.stderr.read() if p.poll() is not None else "no metrics"
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "--resume" in err or "--resume" in _
+    ts, meta = params_of(out)
+    assert meta["iteration"] >= 3
+    # the checkpoint resumes
+    r = subprocess.run([sys.executable, "-m", "zacl.cli", "train", "--resume", str(out),
+                        "--steps", str((meta["iteration"] + 3) * 8 * 16), "--no-progress",
+                        "--no-eval"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert params_of(out)[1]["iteration"] == meta["iteration"] + 3
+
+
+MULTI = textwrap.dedent("""
+    import json, sys
+    import jax, numpy as np
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.train import Run
+    fast = json.loads(sys.argv[1])
+    assert len(jax.devices()) == 2, jax.devices()
+    out = {}
+    for d in (1, 2):
+        run = Run(apply_overrides(TrainConfig(), fast + [f"devices={d}"]), 2, 6 * 8 * 16, "/x")
+        ts = run.init_state()
+        f = run.chunk_fn()
+        ts, _ = f(ts, 3)
+        ts, _ = f(ts, 3)
+        if d == 2:
+            shard = ts.actor_params[0]["params"]["Dense_0"]["kernel"].sharding
+            assert len(shard.device_set) == 2, shard
+        out[d] = [np.asarray(x) for x in jax.tree.leaves(ts)]
+    err = max(float(np.max(np.abs(a.astype(np.float64) - b))) if a.size else 0.0
+              for a, b in zip(out[1], out[2]))
+    print(json.dumps({"max_abs_diff": err}))
+""")
+
+
+def test_two_devices_agree_with_one():
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    r = subprocess.run([sys.executable, "-c", MULTI, json.dumps(FAST)], env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    diff = json.loads(r.stdout.strip().splitlines()[-1])["max_abs_diff"]
+    assert diff < 1e-4, diff

@@ -1,0 +1,123 @@
+"""``zacl bench``: environment and training throughput on this machine.
+
+- Raw env steps/s: ``jit(scan(vmap(env.step)))`` over 200 steps with uniformly random
+  actions (inverse-CDF, one uniform per agent), at batch 64, 1024 and 4096. Automatic
+  resets go to a supplied pool of initial states (drawn once, as a curriculum would supply
+  them); a second figure at the largest batch also draws a fresh rho_0 state per env and
+  step.
+- Training env steps/s for ``mappo`` and ``zacl`` with the paper's settings (100 envs,
+  horizon 80, 4 epochs, 2 minibatches, m = 3 for ZACL), one seed, compilation timed apart.
+- Peak resident memory of the process.
+
+These are measurements, not tests: nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import time
+
+import jax
+import jax.numpy as jnp
+
+from zacl.config import TrainConfig
+from zacl.envs import make
+from zacl.learner.mappo import Trainer
+
+
+def _best_time(fn, args, repeats: int) -> float:
+    jax.block_until_ready(fn(*args))
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def env_steps_per_second(env, batch: int, steps: int = 200, fresh_resets: bool = False,
+                         repeats: int = 3) -> float:
+    vstep = jax.vmap(env.step)
+    vsample = jax.vmap(env.sample_initial_state)
+
+    def run(key):
+        k0, k1, key = jax.random.split(key, 3)
+        state = vsample(jax.random.split(k0, batch))
+        pool = vsample(jax.random.split(k1, batch))
+
+        def body(carry, k):
+            state, acc = carry
+            ka, kr, ke = jax.random.split(k, 3)
+            u = jax.random.uniform(ka, (batch, env.num_agents))
+            actions = jnp.minimum((u * env.num_actions).astype(jnp.int32), env.num_actions - 1)
+            resets = vsample(jax.random.split(kr, batch)) if fresh_resets else pool
+            res = vstep(jax.random.split(ke, batch), state, actions, resets)
+            return (res.state, acc + res.reward[:, 0].sum() + res.obs[:, 0, 0].sum()), None
+
+        (_, acc), _ = jax.lax.scan(body, (state, 0.0), jax.random.split(key, steps))
+        return acc
+
+    dt = _best_time(jax.jit(run), (jax.random.PRNGKey(0),), repeats)
+    return batch * steps / dt
+
+
+def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2):
+    env = make(env_name)
+    tr = Trainer(env, TrainConfig(env=env_name, algo=algo))
+    ts = tr.init(jax.random.PRNGKey(0))
+    fn = jax.jit(lambda s: tr.iterate_many(s, iters))
+    t = time.perf_counter()
+    compiled = fn.lower(ts).compile()
+    compile_s = time.perf_counter() - t
+    ts, _ = compiled(ts)  # warm-up: fills the buffer, so ZACL's cost is the full-buffer cost
+    dt = _best_time(compiled, (ts,), repeats)
+    return {"sps": iters * tr.steps_per_iteration / dt, "compile_s": compile_s,
+            "steps_per_call": iters * tr.steps_per_iteration}
+
+
+def run_bench(env_name: str = "predator-prey", quick: bool = False) -> dict:
+    env = make(env_name)
+    rep = 1 if quick else 3
+    out = {"env": env_name, "jax": jax.__version__, "devices": [str(d) for d in jax.devices()],
+           "env_sps": {}, "train": {}}
+    for b in (64, 1024, 4096):
+        out["env_sps"][str(b)] = env_steps_per_second(env, b, repeats=rep)
+    out["env_sps_fresh_resets_4096"] = env_steps_per_second(env, 4096, fresh_resets=True,
+                                                            repeats=rep)
+    for algo in ("mappo", "zacl"):
+        out["train"][algo] = train_steps_per_second(env_name, algo, iters=3 if quick else 10,
+                                                    repeats=1 if quick else 2)
+    out["zacl_over_mappo"] = out["train"]["zacl"]["sps"] / out["train"]["mappo"]["sps"]
+    out["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    return out
+
+
+def format_bench(r: dict) -> str:
+    lines = [f"zacl bench: {r['env']}, jax {r['jax']}, devices {', '.join(r['devices'])}",
+             "raw env steps/s (random actions, auto-reset to a supplied pool):"]
+    for b, v in r["env_sps"].items():
+        lines.append(f"  batch {b:>5}: {v / 1e6:7.2f} M")
+    lines.append(f"  batch  4096 with a fresh rho_0 draw per step: "
+                 f"{r['env_sps_fresh_resets_4096'] / 1e6:.2f} M")
+    lines.append("training env steps/s (paper settings: 100 envs x 80 steps, 4 epochs, "
+                 "2 minibatches; compile apart):")
+    for algo, t in r["train"].items():
+        lines.append(f"  {algo:<6} {t['sps']:10,.0f}   (compile {t['compile_s']:.1f} s)")
+    lines.append(f"  zacl / mappo throughput: {r['zacl_over_mappo']:.2f}")
+    lines.append(f"peak memory (RSS): {r['peak_rss_gb']:.2f} GB")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    from zacl.envs import registered
+
+    if args.env not in registered():
+        import sys
+
+        print(f"zacl bench: error: --env: unknown env {args.env!r} (registered: "
+              f"{', '.join(registered())})", file=sys.stderr)
+        return 2
+    r = run_bench(args.env, quick=args.quick)
+    print(json.dumps(r, indent=2) if args.json else format_bench(r))
+    return 0
