@@ -200,6 +200,36 @@ def test_eviction_fills_free_slot_with_best_candidate():
     assert c[11][1] == np.float32(0.7)
 
 
+def test_valid_entries_beat_empty_slots_whatever_their_score():
+    # Empty slots with leftover finite scores must not outrank an accepted candidate ...
+    buf = hand_buffer([1.0, 100.0, 100.0], [True, False, False])
+    out, n = put(buf, [[0.0, 5.0]], [0.5], first_id=10)
+    assert int(n) == 1 and set(contents(out)) == {1, 10}
+    # ... and an accepted candidate scored -inf still takes a free slot.
+    out, n = put(empty(3), [[0.0, 0.0]], [NEG_INF])
+    assert int(n) == 1 and bool(out.valid.any()) and set(contents(out)) == {1}
+
+
+def test_callable_scores_match_array_scores():
+    vecs = [[0.0, 0.0], [0.4, 0.0], [3.0, 0.0], [0.0, 3.0], [5.0, 5.0], [3.0, 3.0]]
+    states, v = cands(vecs, first_id=1)
+    base, _ = put(empty(4), [[6.0, 0.0], [-3.0, 0.0]], [2.0, 7.0], first_id=50)
+    seen = []
+
+    def fn(st):
+        seen.append(st["id"].shape)
+        return 0.5 * st["id"].astype(jnp.float32)  # the score of candidate id i is i / 2
+
+    f = jax.jit(lambda b, k, s, x: cbuf.insert(b, k, s, x, fn, 1.0, 3))
+    for seed in range(3):
+        key = jax.random.PRNGKey(seed)
+        a = f(base, key, states, v)
+        b = INSERT(base, key, states, v, 0.5 * jnp.arange(1.0, 7.0), delta=1.0, max_insert=3)
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert seen == [(3,)]  # traced once, on the min(max_insert, N) chosen candidates only
+
+
 # ---- rescore ------------------------------------------------------------------------------
 RS_SCORES = [1.0, NEG_INF, 3.0, NEG_INF]
 RS_VALID = [True, False, True, False]

@@ -1,0 +1,14 @@
+"""Test-wide settings: a persistent XLA compilation cache shared by the tests and the
+subprocesses they start, so identical training programs compile once per session."""
+
+import os
+import tempfile
+
+import jax
+
+CACHE = os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"zacl-test-xla-{os.getuid()}")
+)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+jax.config.update("jax_compilation_cache_dir", CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
