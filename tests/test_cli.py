@@ -35,6 +35,12 @@ def run_cli(argv, capsys):
     (["train", "predator-prey", "--set", "env.num_prey=0"], "env"),
     (["train", "predator-prey", "--set", "env.no_such_param=3"], "env"),
     (["train", "predator-prey", "--set", "noequals"], "--set"),
+    (["train", "predator-prey", "--set", "env.horizon=80.5"], "horizon"),
+    (["train", "predator-prey", "--set", "env.hard_boundary=maybe"], "hard_boundary"),
+    (["train", "predator-prey", "--set", "lr=nan"], "lr"),
+    (["train", "predator-prey", "--set", "score_floor=-1"], "score_floor"),
+    (["train", "predator-prey", "--algo", "mappo", "--set", "curriculum=true"], "ensemble"),
+    (["train", "predator-prey", "--set", "minibatches=100000"], "minibatches"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(argv, option, capsys, tmp_path):
     out_dir = tmp_path / "run"
@@ -89,3 +95,11 @@ def test_help_explains_every_option(argv, capsys):
 def test_bench_unknown_env(capsys):
     code, _, err = run_cli(["bench", "--env", "nope"], capsys)
     assert code == 2 and "--env" in err
+
+
+def test_env_values_are_typed():
+    from zacl.envs import make
+
+    env = make("predator-prey", horizon=1e2, hard_boundary=False, arena_size=2)
+    assert env.horizon == 100 and isinstance(env.horizon, int)
+    assert env.cfg.hard_boundary is False and env.cfg.arena_size == 2.0

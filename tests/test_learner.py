@@ -317,8 +317,8 @@ def test_first_iteration_resets_default_then_from_buffer(run):
     m = run["metrics"]
     assert m[0]["from_buffer"] == 0  # the buffer was empty during the first rollout
     for it in m[1:]:
-        assert it["episodes"] > 0
-        assert it["from_buffer"] == it["episodes"]  # p_exp = 1
+        assert it["episodes"] > 0 and it["starts"] > 0
+        assert it["from_buffer"] == it["starts"]  # p_exp = 1
 
 
 def test_rollout_restarts_from_buffer_states(run, env):
@@ -337,7 +337,11 @@ def test_rollout_restarts_from_buffer_states(run, env):
     rows = _match_rows(pos, bstates.pos)
     assert np.all(rows >= 0), "an automatic reset did not come from the buffer"
     np.testing.assert_allclose(vel, bstates.vel[rows], atol=1e-6)
-    assert float(stats["from_buffer"]) == float(stats["episodes"]) == done.sum()
+    # Starts are counted where they are played: the ones at the beginning of the rollout
+    # (envs whose episode ended on the previous rollout's last step) and those inside it.
+    n_starts = done[:-1].sum() + np.asarray(ts.fresh).sum()
+    assert float(stats["from_buffer"]) == float(stats["starts"]) == n_starts
+    assert float(stats["episodes"]) == done.sum()
 
 
 def test_buffer_grows_and_stays_delta_apart(run, env):

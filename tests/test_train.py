@@ -142,27 +142,35 @@ MULTI = textwrap.dedent("""
     from zacl.train import Run
     fast = json.loads(sys.argv[1])
     assert len(jax.devices()) == 2, jax.devices()
+    from zacl import checkpoint
+    from zacl.train import train
     out = {}
-    for d in (1, 2):
-        run = Run(apply_overrides(TrainConfig(), fast + [f"devices={d}"]), 2, 6 * 8 * 16, "/x")
-        ts = run.init_state()
-        f = run.chunk_fn()
-        ts, _ = f(ts, 3)
-        ts, _ = f(ts, 3)
-        if d == 2:
-            shard = ts.actor_params[0]["params"]["Dense_0"]["kernel"].sharding
-            assert len(shard.device_set) == 2, shard
-        out[d] = [np.asarray(x) for x in jax.tree.leaves(ts)]
+    # one device: the jitted chunk directly
+    run = Run(apply_overrides(TrainConfig(), fast + ["devices=1"]), 2, 6 * 8 * 16, "/x")
+    ts = run.init_state()
+    f = run.chunk_fn()
+    ts, _ = f(ts, 3)
+    ts, _ = f(ts, 3)
+    out[1] = [np.asarray(x) for x in jax.tree.leaves(ts)]
+    # two devices: the whole host loop (several calls of the compiled, sharded chunk)
+    run = Run(apply_overrides(TrainConfig(), fast + ["devices=2"]), 2, 6 * 8 * 16, sys.argv[2])
+    assert len(run.init_state().actor_params[0]["params"]["Dense_0"]["kernel"]
+               .sharding.device_set) == 2
+    train(run, progress=False, evaluate=False)
+    ts, meta = checkpoint.load(run.path("checkpoint.npz"), run.init_state())
+    assert meta["iteration"] == 6, meta
+    out[2] = [np.asarray(x) for x in jax.tree.leaves(ts)]
     err = max(float(np.max(np.abs(a.astype(np.float64) - b))) if a.size else 0.0
               for a, b in zip(out[1], out[2]))
     print(json.dumps({"max_abs_diff": err}))
 """)
 
 
-def test_two_devices_agree_with_one():
+def test_two_devices_agree_with_one(tmp_path):
     env = dict(os.environ)
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
-    r = subprocess.run([sys.executable, "-c", MULTI, json.dumps(FAST)], env=env,
+    r = subprocess.run([sys.executable, "-c", MULTI, json.dumps(FAST), str(tmp_path / "two")],
+                       env=env,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     diff = json.loads(r.stdout.strip().splitlines()[-1])["max_abs_diff"]

@@ -20,7 +20,7 @@ examples:
       --set num_envs=200 --set env.num_obstacles=3
   zacl train --resume runs/zacl --steps 4000000
 
---set keys (paper Table 2 defaults; see docs/config.md):
+--set keys (paper Table 2 defaults; see docs/design.md):
 {keys}
   env.NAME=VALUE          environment parameter, e.g. env.num_predators=2, env.horizon=100
 
@@ -126,7 +126,13 @@ def _train(args) -> int:
             if args.env or args.algo or args.out or args.set or args.seeds != 1:
                 return _fail(prog, "--resume: give only --steps with --resume (the run's own "
                              "config is used)")
-            run = load_run(args.resume, args.steps)
+            try:
+                run = load_run(args.resume, args.steps)
+            except (KeyError, TypeError, ValueError) as e:
+                if isinstance(e, ConfigError | RunDirError):
+                    raise
+                raise RunDirError(f"--resume: {args.resume}/config.json is not a valid zacl "
+                                  f"config ({e})") from None
             resume = True
         else:
             if not args.env:
@@ -149,7 +155,11 @@ def _train(args) -> int:
             resume = False
         validate(run.cfg)
         if resume:
-            done = _checkpoint_iteration(run)
+            try:
+                done = _checkpoint_iteration(run)
+            except Exception as e:  # a truncated or foreign file
+                raise RunDirError(f"--resume: cannot read {run.path('checkpoint.npz')}: "
+                                  f"{e}") from None
             if done >= run.total_iters:
                 print(f"{run.out} already holds {done * run.trainer.steps_per_iteration:,} env "
                       f"steps (>= {run.total_steps:,}); nothing to do")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 
 ALGOS = ("zacl", "mappo")
@@ -104,8 +105,10 @@ def _parse_env_value(text: str):
         except ValueError:
             pass
     low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
+    if low in ("true", "yes", "on"):
+        return True
+    if low in ("false", "no", "off"):
+        return False
     return text
 
 
@@ -166,6 +169,18 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("--set rescore", "must be latest, running_average or stale")
     if not cfg.hidden or any(h < 1 for h in cfg.hidden):
         raise ConfigError("--set hidden", "needs one or more positive layer sizes, e.g. 64,64")
-    if cfg.ensemble and cfg.resolved().curriculum and cfg.score == "variance" \
-            and cfg.ensemble < 2:
-        raise ConfigError("--set ensemble", "the variance score needs an ensemble of >= 2")
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError(f"--set {f.name}", f"must be a finite number, got {v}")
+    for name in ("max_grad_norm", "clip_eps", "value_clip_eps", "huber_delta", "adam_eps",
+                 "score_floor"):
+        if getattr(cfg, name) <= 0:
+            raise ConfigError(f"--set {name}", f"must be > 0, got {getattr(cfg, name)}")
+    for name in ("value_coef", "entropy_coef"):
+        if getattr(cfg, name) < 0:
+            raise ConfigError(f"--set {name}", f"must be >= 0, got {getattr(cfg, name)}")
+    r = cfg.resolved()
+    if r.curriculum and r.score == "variance" and r.ensemble < 2:
+        raise ConfigError("--set ensemble", f"the variance score needs >= 2 critics per team, "
+                          f"got {r.ensemble} (set ensemble=3 or score=td|gae)")

@@ -19,6 +19,8 @@ import dataclasses
 import json
 import math
 import os
+import signal
+import threading
 import time
 
 import jax
@@ -139,8 +141,8 @@ def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
         rec[f"{name}_return"] = float(ret.mean())
         per_seed[f"{name}_return"] = [float(x) for x in ret]
     rec["episodes"] = float(episodes.sum())
-    from_buffer = m.pop("from_buffer").sum(axis=1)
-    rec["from_buffer_frac"] = float((from_buffer / np.maximum(episodes, 1)).mean())
+    from_buffer, starts = m.pop("from_buffer").sum(axis=1), m.pop("starts").sum(axis=1)
+    rec["from_buffer_frac"] = float((from_buffer / np.maximum(starts, 1)).mean())
     if run.cfg.curriculum:
         last = {k: m.pop(k)[:, -1] for k in ("buffer/size", "buffer/mean_score")}
         rec["buffer_size"] = float(last["buffer/size"].mean())
@@ -173,10 +175,49 @@ def _truncate_metrics(path: str, iteration: int) -> None:
     """Drop log records past the checkpoint (written after it, before an interruption)."""
     if not os.path.exists(path):
         return
+    keep = []
     with open(path) as f:
-        lines = [ln for ln in f if ln.strip() and json.loads(ln)["iteration"] <= iteration]
-    with open(path, "w") as f:
-        f.writelines(lines)
+        for ln in f:
+            try:
+                if json.loads(ln)["iteration"] <= iteration:
+                    keep.append(ln)
+            except (ValueError, KeyError):  # a line cut short by a hard kill
+                continue
+    _write_atomic(path, "".join(keep))
+
+
+def _write_atomic(path: str, text: str) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM set a flag; the loop checkpoints after the running call and stops.
+
+    The jitted call cannot be interrupted anyway, so finishing it loses nothing. A second
+    SIGINT gets Python's default behaviour (KeyboardInterrupt at once).
+    """
+
+    def __init__(self):
+        self.signum = None
+        self._old = {}
+
+    def _handle(self, signum, frame):
+        self.signum = signum
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
 
 
 def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool = True,
@@ -193,15 +234,8 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
         _truncate_metrics(run.path(METRICS_FILE), done_iters)
     else:
         ts = template
-    with open(run.path(CONFIG_FILE), "w") as f:
-        json.dump(run.config_record(), f, indent=2)
     spi = run.trainer.steps_per_iteration
-    writer = _writer(run.out)
-    bar = _progress(run.total_iters * spi, done_iters * spi, progress)
-    t_compile = time.perf_counter()
-    chunk = run.chunk_fn().lower(ts, jnp.int32(1)).compile()
-    compile_s = time.perf_counter() - t_compile
-    start = t_compile  # wall time includes compilation
+    start = time.perf_counter()  # wall time includes compilation
     it, last_ckpt, steady_steps, steady_time = done_iters, done_iters, 0, 0.0
 
     def save():
@@ -209,43 +243,49 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
             "iteration": it, "env_steps": it * spi,
             "wall_s": wall_before + time.perf_counter() - start})
 
-    interrupted = False
-    try:
-        with open(run.path(METRICS_FILE), "a") as mf:
-            while it < run.total_iters:
-                k = min(run.cfg.iters_per_call, run.total_iters - it)
-                t0 = time.perf_counter()
-                new_ts, metrics = chunk(ts, jnp.int32(k))
-                jax.block_until_ready(new_ts)
-                metrics = {name: np.asarray(v)[:, :k] for name, v in metrics.items()}
-                dt = time.perf_counter() - t0
-                ts, it = new_ts, it + k
-                steady_steps += k * spi * run.seeds
-                steady_time += dt
-                rec = _log_record(run, it, metrics, wall_before + time.perf_counter() - start,
-                                  dt, k * spi * run.seeds)
-                mf.write(json.dumps(rec) + "\n")
-                mf.flush()
-                if writer is not None:
-                    for key, val in rec.items():
-                        if isinstance(val, float):
-                            writer.add_scalar(key, val, rec["env_steps"])
-                bar.update(k * spi)
-                names = run.env.team_names
-                bar.set_postfix_str(
-                    f"sps={rec['sps']:.0f} {names[0]}={rec[f'{names[0]}_return']:.1f} "
-                    f"{names[1]}={rec[f'{names[1]}_return']:.1f} buf={rec['buffer_size']:.0f}")
-                if it - last_ckpt >= run.cfg.checkpoint_every:
-                    save()
-                    last_ckpt = it
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
-        if writer is not None:
-            writer.close()
-    save()
-    if interrupted:
+    _write_atomic(run.path(CONFIG_FILE), json.dumps(run.config_record(), indent=2))
+    if not resume:
+        save()  # iteration 0: the directory is a resumable run from the start
+    stop = _StopFlag()
+    with stop:
+        chunk = run.chunk_fn().lower(ts, jnp.int32(1)).compile()
+        compile_s = time.perf_counter() - start
+        writer = _writer(run.out)
+        bar = _progress(run.total_iters * spi, done_iters * spi, progress)
+        try:
+            with open(run.path(METRICS_FILE), "a") as mf:
+                while it < run.total_iters and stop.signum is None:
+                    k = min(run.cfg.iters_per_call, run.total_iters - it)
+                    t0 = time.perf_counter()
+                    new_ts, metrics = chunk(ts, jnp.int32(k))
+                    jax.block_until_ready(new_ts)
+                    metrics = {name: np.asarray(v)[:, :k] for name, v in metrics.items()}
+                    dt = time.perf_counter() - t0
+                    ts, it = new_ts, it + k
+                    steady_steps += k * spi * run.seeds
+                    steady_time += dt
+                    wall = wall_before + time.perf_counter() - start
+                    rec = _log_record(run, it, metrics, wall, dt, k * spi * run.seeds)
+                    mf.write(json.dumps(rec) + "\n")
+                    mf.flush()
+                    if writer is not None:
+                        for key, val in rec.items():
+                            if isinstance(val, float):
+                                writer.add_scalar(key, val, rec["env_steps"])
+                    bar.update(k * spi)
+                    n0, n1 = run.env.team_names
+                    bar.set_postfix_str(
+                        f"sps={rec['sps']:.0f} {n0}={rec[f'{n0}_return']:.1f} "
+                        f"{n1}={rec[f'{n1}_return']:.1f} buf={rec['buffer_size']:.0f}")
+                    if it - last_ckpt >= run.cfg.checkpoint_every:
+                        save()
+                        last_ckpt = it
+        finally:
+            bar.close()
+            if writer is not None:
+                writer.close()
+        save()
+    if stop.signum is not None:
         log(f"interrupted: checkpoint at {it * spi} env steps written to {run.path(CKPT_FILE)}; "
             f"continue with: zacl train --resume {run.out}")
         raise KeyboardInterrupt

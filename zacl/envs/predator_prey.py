@@ -22,6 +22,7 @@ one-hot (predator, prey, obstacle), so ``obs_dim = 7 * num_entities``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import jax
@@ -66,12 +67,39 @@ class PredatorPreyConfig:
     contact_margin: float = 1e-3
 
 
+def _typed_kwargs(kwargs: dict) -> dict:
+    """Check parameters against the config's field types (an integral float counts as int)."""
+    fields = {f.name: f for f in dataclasses.fields(PredatorPreyConfig)}
+    out = {}
+    for key, value in kwargs.items():
+        if key not in fields:
+            raise ValueError(f"unknown predator-prey parameter {key!r} "
+                             f"(known: {', '.join(fields)})")
+        want = type(fields[key].default)
+        if want is bool:
+            ok = isinstance(value, bool | np.bool_)
+        elif want is int:
+            ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
+            if isinstance(value, float) and value.is_integer():
+                value, ok = int(value), True
+        elif want is float:
+            ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+            value = float(value) if ok else value
+        else:
+            ok = isinstance(value, want)
+        if not ok:
+            raise ValueError(f"predator-prey parameter {key} must be {want.__name__}, "
+                             f"got {value!r}")
+        out[key] = value
+    return out
+
+
 class PredatorPrey(TeamEnv):
     team_names = ("predator", "prey")
     num_actions = 5
 
     def __init__(self, name: str = "predator-prey", **kwargs):
-        cfg = PredatorPreyConfig(**kwargs)
+        cfg = PredatorPreyConfig(**_typed_kwargs(kwargs))
         if cfg.num_predators < 1 or cfg.num_prey < 1 or cfg.num_obstacles < 0:
             raise ValueError("predator-prey needs >= 1 predator, >= 1 prey and >= 0 obstacles")
         if cfg.layout not in ("uniform", "corners"):

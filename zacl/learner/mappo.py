@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from zacl.config import TrainConfig
+from zacl.config import ConfigError, TrainConfig
 from zacl.curriculum import buffer as cbuf
 from zacl.curriculum import scores as cscores
 from zacl.envs.base import TeamEnv
@@ -45,6 +45,7 @@ class TrainState:
     env_state: Any  # batched (num_envs, ...)
     obs: jax.Array  # (num_envs, num_agents, obs_dim)
     ep_return: jax.Array  # (num_envs, 2) running episode returns
+    fresh: jax.Array  # (num_envs,) bool: the env's state is an episode start not yet played
     buffer: Any  # StateBuffer, or None without curriculum
     key: jax.Array
     iteration: jax.Array
@@ -95,7 +96,8 @@ class Trainer:
         )
         n = self.T * self.B
         if n < cfg.minibatches:
-            raise ValueError("num_envs * rollout_len must be >= minibatches")
+            raise ConfigError("--set minibatches", f"num_envs * rollout_len = {n} must be >= "
+                              f"minibatches = {cfg.minibatches}")
         self.mb_size = n // cfg.minibatches
 
     @property
@@ -126,6 +128,7 @@ class Trainer:
             env_state=env_state,
             obs=obs,
             ep_return=jnp.zeros((self.B, 2), jnp.float32),
+            fresh=jnp.ones((self.B,), bool),
             buffer=buffer,
             key=keys[4],
             iteration=jnp.zeros((), jnp.int32),
@@ -159,8 +162,9 @@ class Trainer:
         vstep = jax.vmap(env.step)
         vglob = jax.vmap(env.global_state)
 
-        def step(carry, k):
+        def step(carry, xs):
             env_state, obs, ep_ret, stats = carry
+            k, t = xs
             k_act, k_reset, k_env = jax.random.split(k, 3)
             actions, logp = self.act(ts.actor_params, k_act, obs)
             resets, used = self.sample_resets(k_reset, ts.buffer)
@@ -168,10 +172,14 @@ class Trainer:
             done = res.terminated | res.truncated
             ep_ret = ep_ret + res.reward
             done_f = done.astype(jnp.float32)
+            # A start drawn on the last step is drawn again, from the updated buffer, when
+            # the next rollout begins (``fresh``); count starts where they are played.
+            started = done_f * (t < self.T - 1)
             stats = {
                 "ret_sum": stats["ret_sum"] + jnp.sum(ep_ret * done_f[:, None], axis=0),
                 "episodes": stats["episodes"] + jnp.sum(done_f),
-                "from_buffer": stats["from_buffer"] + jnp.sum(done_f * used),
+                "starts": stats["starts"] + jnp.sum(started),
+                "from_buffer": stats["from_buffer"] + jnp.sum(started * used),
                 "info": jax.tree.map(lambda s, x: s + jnp.mean(x.astype(jnp.float32)),
                                      stats["info"], res.info),
             }
@@ -183,13 +191,22 @@ class Trainer:
         info_spec = jax.eval_shape(
             lambda s, a: env.step_env(jax.random.PRNGKey(0), s, a)[4],
             jax.tree.map(lambda x: x[0], ts.env_state), jnp.zeros(env.num_agents, jnp.int32))
-        stats0 = {"ret_sum": jnp.zeros(2), "episodes": jnp.zeros(()), "from_buffer": jnp.zeros(()),
+        # Episodes that start now draw their initial state from the buffer as it is after
+        # the last update (Alg. 1: s_0 ~ Q, then roll out, train, update Q).
+        k0, key = jax.random.split(key)
+        resets, used = self.sample_resets(k0, ts.buffer)
+        env_state = _where_batch(ts.fresh, resets, ts.env_state)
+        obs = jnp.where(ts.fresh[:, None, None], jax.vmap(env.observe)(env_state), ts.obs)
+        fresh_f = ts.fresh.astype(jnp.float32)
+        stats0 = {"ret_sum": jnp.zeros(2), "episodes": jnp.zeros(()),
+                  "starts": jnp.sum(fresh_f), "from_buffer": jnp.sum(fresh_f * used),
                   "info": jax.tree.map(lambda _: jnp.zeros(()), info_spec)}
-        carry0 = (ts.env_state, ts.obs, ts.ep_return, stats0)
+        carry0 = (env_state, obs, ts.ep_return, stats0)
         (env_state, obs, ep_ret, stats), traj = jax.lax.scan(
-            step, carry0, jax.random.split(key, self.T))
+            step, carry0, (jax.random.split(key, self.T), jnp.arange(self.T)))
         stats["info"] = jax.tree.map(lambda x: x / self.T, stats["info"])
-        return (env_state, obs, ep_ret), traj, stats
+        fresh = traj.terminated[-1] | traj.truncated[-1]
+        return (env_state, obs, ep_ret, fresh), traj, stats
 
     # ---- learning -------------------------------------------------------------------------
     def _actor_loss(self, i, params, obs, actions, old_logp, adv):
@@ -350,8 +367,8 @@ class Trainer:
     # ---- one iteration --------------------------------------------------------------------
     def iterate(self, ts: TrainState):
         key, k_roll, k_upd, k_buf = jax.random.split(ts.key, 4)
-        (env_state, obs, ep_ret), traj, stats = self.rollout(ts, k_roll)
-        ts = ts.replace(env_state=env_state, obs=obs, ep_return=ep_ret, key=key)
+        (env_state, obs, ep_ret, fresh), traj, stats = self.rollout(ts, k_roll)
+        ts = ts.replace(env_state=env_state, obs=obs, ep_return=ep_ret, fresh=fresh, key=key)
         ts, metrics, raw_scores = self.update(ts, traj, k_upd)
         if self.cfg.curriculum:
             ts, bmetrics = self.update_buffer(ts, traj, raw_scores, k_buf)
@@ -361,6 +378,7 @@ class Trainer:
             metrics[f"{name}/return_sum"] = stats["ret_sum"][i]
         metrics["episodes"] = episodes
         metrics["from_buffer"] = stats["from_buffer"]
+        metrics["starts"] = stats["starts"]
         metrics.update({f"env/{k}": v for k, v in stats["info"].items()})
         return ts.replace(iteration=ts.iteration + 1), metrics
 
