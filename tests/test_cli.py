@@ -103,3 +103,12 @@ def test_env_values_are_typed():
     env = make("predator-prey", horizon=1e2, hard_boundary=False, arena_size=2)
     assert env.horizon == 100 and isinstance(env.horizon, int)
     assert env.cfg.hard_boundary is False and env.cfg.arena_size == 2.0
+
+
+def test_every_config_key_is_explained():
+    import dataclasses
+
+    from zacl.config import KEY_HELP, TrainConfig
+
+    settable = {f.name for f in dataclasses.fields(TrainConfig)} - {"env", "env_kwargs", "algo"}
+    assert settable == set(KEY_HELP)

@@ -36,14 +36,17 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _config_keys_help() -> str:
+    from zacl.config import KEY_HELP
+
     lines = []
     for f in dataclasses.fields(TrainConfig):
         if f.name in ("env", "env_kwargs", "algo"):
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        lines.append(f"  {f.name + '=' + str(default):<24}")
-    # three per line keeps the help short
-    return "\n".join("".join(lines[i:i + 3]).rstrip() for i in range(0, len(lines), 3))
+        if isinstance(default, tuple):
+            default = ",".join(map(str, default))
+        lines.append(f"  {f.name + '=' + str(default):<24}{KEY_HELP.get(f.name, '')}")
+    return "\n".join(lines)
 
 
 def _steps(text: str) -> int:

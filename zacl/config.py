@@ -8,7 +8,6 @@ Environment parameters travel in ``env_kwargs`` and are set with ``--set env.NAM
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
 
@@ -60,15 +59,45 @@ class TrainConfig:
         cur = zacl if self.curriculum is None else self.curriculum
         return dataclasses.replace(self, ensemble=ens, curriculum=cur)
 
-    def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
-
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
         d = dict(d)
         if "hidden" in d:
             d["hidden"] = tuple(d["hidden"])
         return cls(**d)
+
+
+KEY_HELP = {
+    "seed": "first PRNG seed (seed s of --seeds S uses seed + s)",
+    "num_envs": "parallel environments per seed",
+    "rollout_len": "steps per rollout and env (0 = the env's horizon)",
+    "lr": "Adam learning rate (actors and critics)",
+    "adam_eps": "Adam epsilon (the paper's 'Adam stepsize')",
+    "gamma": "discount",
+    "gae_lambda": "GAE lambda",
+    "max_grad_norm": "global-norm gradient clipping, per network",
+    "value_coef": "value loss coefficient",
+    "entropy_coef": "entropy bonus coefficient",
+    "clip_eps": "PPO ratio clipping",
+    "value_clip_eps": "value clipping (normalised value space)",
+    "huber_delta": "Huber loss delta of the value loss",
+    "epochs": "PPO epochs per iteration",
+    "minibatches": "minibatches per epoch (>= 2 so critics see different splits)",
+    "hidden": "MLP hidden sizes, e.g. 64,64",
+    "ensemble": "critics per team (0 = by algo: zacl 3, mappo 1)",
+    "curriculum": "state-buffer curriculum on/off (none = by algo)",
+    "p_exp": "probability that an episode starts from the buffer",
+    "capacity": "buffer capacity K",
+    "delta": "minimum state distance for insertion",
+    "score": "progress score: variance | td | gae",
+    "score_team": "whose values score states: both | team0 | team1",
+    "rescore": "stored scores each iteration: latest | running_average | stale",
+    "max_insert": "most candidates accepted into the buffer per iteration",
+    "score_floor": "added to every score when sampling from the buffer",
+    "iters_per_call": "iterations per jitted call (= per log point)",
+    "checkpoint_every": "iterations between checkpoints",
+    "devices": "devices to shard the seeds over",
+}
 
 
 class ConfigError(ValueError):

@@ -5,7 +5,8 @@ static configuration (counts, sizes, horizon); every method is a pure function o
 arguments, so a single environment is written once and batched with ``jax.vmap``.
 
 Agents are laid out team by team: agents ``0 .. team_sizes[0]-1`` form team 0, the rest
-team 1. Rewards are per team (shape ``(2,)``), and the library checks they sum to zero.
+team 1. Rewards are per team (shape ``(2,)``) and must sum to zero (the protocol tests in
+``tests/test_envs.py`` check it for every registered env).
 
 What a new game implements (see :class:`TeamEnv`):
 

@@ -52,9 +52,13 @@ def make_play(env: TeamEnv, hidden, episodes: int):
     return jax.jit(play)
 
 
-def versus_random(env: TeamEnv, hidden, actor_params, key, episodes: int = 1000) -> dict:
-    """Team-0 returns for trained-vs-random, random-vs-random and random-vs-trained play."""
-    play = make_play(env, hidden, episodes)
+def versus_random(env: TeamEnv, hidden, actor_params, key, episodes: int = 1000,
+                  play=None) -> dict:
+    """Team-0 returns for trained-vs-random, random-vs-random and random-vs-trained play.
+
+    Pass ``play = make_play(env, hidden, episodes)`` to reuse one compiled player.
+    """
+    play = play or make_play(env, hidden, episodes)
     out = {}
     for name, use in (("trained_vs_random", (True, False)), ("random_vs_random", (False, False)),
                       ("random_vs_trained", (False, True))):
