@@ -78,7 +78,7 @@ class Run:
             return ts
         return jax.device_put(ts, NamedSharding(self.mesh, PartitionSpec("seeds")))
 
-    def chunk_fn(self):
+    def chunk_fn(self, example=None):
         """One jitted ``f(state, n) -> (state, metrics)`` running ``n <= iters_per_call``
         iterations for every seed. The loop has a fixed length with the iterations past ``n``
         skipped by ``lax.cond``, so a run compiles once whatever its step budget; metrics
@@ -86,7 +86,8 @@ class Run:
         """
         k = self.cfg.iters_per_call
         step = jax.vmap(self.trainer.iterate)
-        metric_shapes = jax.eval_shape(step, self.init_state())[1]
+        example = self.init_state() if example is None else example  # only its shapes
+        metric_shapes = jax.eval_shape(step, example)[1]
 
         def body(ts, i, n):
             def skip(ts):
@@ -248,7 +249,7 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
         save()  # iteration 0: the directory is a resumable run from the start
     stop = _StopFlag()
     with stop:
-        chunk = run.chunk_fn().lower(ts, jnp.int32(1)).compile()
+        chunk = run.chunk_fn(ts).lower(ts, jnp.int32(1)).compile()
         compile_s = time.perf_counter() - start
         writer = _writer(run.out)
         bar = _progress(run.total_iters * spi, done_iters * spi, progress)
