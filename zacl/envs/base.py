@@ -98,6 +98,25 @@ class TeamEnv(abc.ABC):
         return self.team_sizes[0] + self.team_sizes[1]
 
     @property
+    def action_dims(self) -> tuple[int, ...]:
+        """Sizes of each agent's action heads.
+
+        The default is one head of ``num_actions``, and ``step_env`` takes actions of shape
+        ``(num_agents,)``. A multi-discrete game (hide-and-seek: x force, y force, torque,
+        grab, lock) overrides this with several heads and takes ``(num_agents, heads)``.
+        """
+        return (self.num_actions,)
+
+    def random_actions(self, key: jax.Array) -> jax.Array:
+        """Uniformly random actions for one environment, shaped as ``step_env`` takes them."""
+        dims = self.action_dims
+        if len(dims) == 1:
+            return jax.random.randint(key, (self.num_agents,), 0, dims[0])
+        u = jax.random.uniform(key, (self.num_agents, len(dims)))
+        hi = jnp.asarray(dims, jnp.int32)
+        return jnp.minimum((u * hi).astype(jnp.int32), hi - 1)
+
+    @property
     def team_slices(self) -> tuple[slice, slice]:
         n0 = self.team_sizes[0]
         return slice(0, n0), slice(n0, self.num_agents)
