@@ -92,6 +92,64 @@ def solve_zero_sum(payoff) -> tuple[np.ndarray, np.ndarray, float]:
     return x, y, value
 
 
+def solve_zero_sum_batch(payoffs, chunk: int = 256
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Solve ``B`` zero-sum games of one shape ``(B, n, m)`` at once.
+
+    The games are stacked into one block-diagonal LP (its optimum is optimal in every
+    block, as the blocks share no variable), which is much faster than ``B`` solver calls
+    for many small games. Returns ``x (B, n)``, ``y (B, m)`` and ``values (B,)``; any block
+    whose multipliers are unusable is re-solved alone with :func:`solve_zero_sum`. The
+    batch is cut into LPs of ``chunk`` games (HiGHS is fastest on moderate blocks).
+    """
+    a = np.asarray(payoffs, np.float64)
+    if a.ndim != 3 or min(a.shape[1:]) < 1:
+        raise ValueError(f"payoffs must have shape (B, n, m) with n, m >= 1, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("payoffs hold NaN or inf")
+    b, n, m = a.shape
+    x = np.full((b, n), 1.0 / n)
+    y = np.full((b, m), 1.0 / m)
+    lo, hi = a.min(axis=(1, 2)), a.max(axis=(1, 2))
+    scale = hi - lo
+    live_all = np.nonzero(scale > 1e-300 * np.maximum(1.0, np.abs(lo)))[0]
+    if live_all.size:
+        from scipy.optimize import linprog  # lazy: scipy is only needed here
+        from scipy.sparse import coo_matrix
+    step = max(1, int(chunk))
+    for start in range(0, live_all.size, step):
+        live = live_all[start: start + step]
+        k = live.size
+        a01 = (a[live] - lo[live, None, None]) / scale[live, None, None]
+        # variables: block g's x at g*n .. g*n+n-1, then all blocks' v at k*n + g;
+        # rows: block g's column constraints v_g - (x_g^T A_g)_j <= 0 at g*m + j
+        g, i, j = np.meshgrid(np.arange(k), np.arange(n), np.arange(m), indexing="ij")
+        rows = np.concatenate([(g * m + j).ravel(), np.arange(k * m)])
+        cols = np.concatenate([(g * n + i).ravel(), k * n + np.repeat(np.arange(k), m)])
+        vals = np.concatenate([-a01.ravel(), np.ones(k * m)])
+        a_ub = coo_matrix((vals, (rows, cols)), shape=(k * m, k * n + k)).tocsr()
+        a_eq = coo_matrix((np.ones(k * n), (np.repeat(np.arange(k), n), np.arange(k * n))),
+                          shape=(k, k * n + k)).tocsr()
+        c = np.concatenate([np.zeros(k * n), -np.ones(k)])
+        bounds = [(0.0, None)] * (k * n) + [(None, None)] * k
+        res = linprog(c, A_ub=a_ub, b_ub=np.zeros(k * m), A_eq=a_eq, b_eq=np.ones(k),
+                      bounds=bounds, method="highs")
+        if res.status != 0:
+            raise RuntimeError(f"linprog failed on a batch of {k} {n}x{m} games: "
+                               f"{res.message}")
+        xs = res.x[: k * n].reshape(k, n)
+        duals = -np.asarray(res.ineqlin.marginals, np.float64).reshape(k, m)
+        xs = np.clip(xs, 0.0, None)
+        x[live] = xs / xs.sum(-1, keepdims=True)
+        ok = np.all(duals > -1e-6, axis=-1) & (np.abs(duals.sum(-1) - 1.0) < 1e-6)
+        d = np.clip(duals[ok], 0.0, None)
+        y[live[ok]] = d / d.sum(-1, keepdims=True)
+        for gi in live[~ok]:
+            x[gi], y[gi], _ = solve_zero_sum(a[gi])
+    values = np.einsum("bi,bij,bj->b", x, a, y)
+    return x, y, values
+
+
 def game_value(payoff) -> float:
     """The value of the zero-sum game ``payoff`` (row player maximises)."""
     return solve_zero_sum(payoff)[2]

@@ -1,4 +1,15 @@
-"""Small games with exact answers, for known-answer tests of the zero-sum stack."""
+"""Small games with exact answers, for known-answer tests of the zero-sum stack.
+
+- :mod:`~zacl.envs.games.matrix`: matrix games (RPS, biased RPS) and their exploitability;
+- :mod:`~zacl.envs.games.matrix_env`: a matrix game as a one-step two-team env;
+- :mod:`~zacl.envs.games.pursuit`: a tiny grid pursuit game, solved exactly by
+  :mod:`zacl.evaluation.exact`.
+
+:func:`register_games` adds them to an env registry (``zacl.envs`` calls it); it is a
+function so that this package never imports ``zacl.envs`` itself (no import cycle).
+"""
+
+from collections.abc import Callable
 
 from zacl.envs.games.matrix import (
     BIASED_RPS,
@@ -9,6 +20,30 @@ from zacl.envs.games.matrix import (
     fictitious_play,
     nash_conv,
 )
+from zacl.envs.games.matrix_env import MatrixGameEnv, exact_exploitability_matrix
+from zacl.envs.games.pursuit import GridPursuit, GridState
 
-__all__ = ["BIASED_RPS", "RPS", "MatrixGame", "best_response_values", "exploitability",
-           "fictitious_play", "nash_conv"]
+
+def make_rps(**kwargs) -> MatrixGameEnv:
+    return MatrixGameEnv(RPS, name="rps", **kwargs)
+
+
+def make_biased_rps(**kwargs) -> MatrixGameEnv:
+    return MatrixGameEnv(BIASED_RPS, name="biased-rps", **kwargs)
+
+
+def make_grid_pursuit(**kwargs) -> GridPursuit:
+    return GridPursuit(name="grid-pursuit", **kwargs)
+
+
+def register_games(register: Callable) -> None:
+    """Register "rps", "biased-rps" and "grid-pursuit" with ``register(name, factory)``."""
+    register("rps", make_rps)
+    register("biased-rps", make_biased_rps)
+    register("grid-pursuit", make_grid_pursuit)
+
+
+__all__ = ["BIASED_RPS", "RPS", "GridPursuit", "GridState", "MatrixGame", "MatrixGameEnv",
+           "best_response_values", "exact_exploitability_matrix", "exploitability",
+           "fictitious_play", "make_biased_rps", "make_grid_pursuit", "make_rps", "nash_conv",
+           "register_games"]

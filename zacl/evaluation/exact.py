@@ -1,0 +1,323 @@
+"""Exact evaluation of :class:`~zacl.envs.games.pursuit.GridPursuit` by backward induction.
+
+Every state ``(positions, t)`` is enumerated: a position state is the tuple of the agents'
+cells (``cell = row * width + col``, agents in index order) with index
+``s = sum_i cell_i * C^(n-1-i)`` (``C`` cells, ``n`` agents), so there are ``S = C^n``
+position states at each of the ``horizon`` decision times. The transition model (moves,
+walls, catches) is written here in numpy, independently of the JAX env; a test checks the
+two agree.
+
+Policies. A team's policy is a probability table over its agents' actions for every
+decision time and state:
+
+- per-agent table, shape ``(horizon, S, k, 5)`` (``k`` agents of the team): decentralised
+  agents that all see the full state; the team's joint action distribution is the product
+  of its agents' distributions (what a MAPPO actor is);
+- joint table, shape ``(horizon, S, 5^k)``: any correlated joint distribution, joint
+  action index ``sum_i a_i * 5^(k-1-i)`` (agent 0 most significant). A one-agent team's
+  two forms coincide up to the agent axis.
+
+Functions accept either form (told apart by ``ndim``). :func:`policy_tables` builds
+per-agent tables from actor logits functions, so a trained actor is scored exactly.
+
+Conventions. Team 0's payoff is the predators' return (sum of rewards over the episode),
+team 1's is its negative. A best response may be taken deterministic per (time, state)
+and joint over the team's agents, since every agent sees the full state: the best-response
+value maximises over the ``5^k`` joint actions at each state. For a policy pair with
+team-0 value ``v``: ``nash_conv = (br0 - v) + (br1 - (-v))`` where ``br0`` is team 0's
+best-response return against team 1's policy and ``br1`` team 1's best-response return (its
+own payoff) against team 0's; ``exploitability = nash_conv / 2`` (OpenSpiel's convention).
+All values are expectations over the initial distribution ``rho_0`` (uniform over
+distinct cells, as the env samples it) unless ``init`` is given.
+
+The game value solves, at every (time, state), the stage matrix game between team 0's
+joint actions and team 1's joint actions with payoff ``reward + V_{t+1}(next state)``,
+with :func:`zacl.zerosum.solve_zero_sum` (a pure saddle point is detected without an LP;
+identical stage matrices are solved once).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from zacl.envs.games.pursuit import MOVES, GridPursuit, GridState
+
+NUM_ACTIONS = 5
+
+
+@dataclass(frozen=True)
+class ExactResult:
+    """Exact scores of a policy pair (team-0 units for ``value``; see module docstring)."""
+
+    value: float  # team 0's expected return of the pair (team 1's is -value)
+    br0: float  # team 0's best-response return against team 1's policy (>= value)
+    br1: float  # team 1's best-response return (its own payoff) against team 0's (>= -value)
+
+    @property
+    def nash_conv(self) -> float:
+        return (self.br0 - self.value) + (self.br1 + self.value)
+
+    @property
+    def exploitability(self) -> float:
+        return self.nash_conv / 2
+
+
+@dataclass(frozen=True)
+class GameSolution:
+    """The exact solution of the game: value and one Nash equilibrium (joint tables)."""
+
+    value: float  # team 0's equilibrium return from the initial distribution
+    values: np.ndarray  # (horizon + 1, S) equilibrium value of every (time, state)
+    joint0: np.ndarray  # (horizon, S, 5^k0) team 0's equilibrium joint strategy
+    joint1: np.ndarray  # (horizon, S, 5^k1) team 1's equilibrium joint strategy
+    num_lps: int  # stage games that needed an LP (after saddle detection and de-duplication)
+
+
+class PursuitModel:
+    """Tabular model of a :class:`GridPursuit` game: transitions, rewards, rho_0."""
+
+    def __init__(self, env: GridPursuit):
+        self.env = env
+        self.height, self.width = env.height, env.width
+        self.horizon = env.horizon
+        self.team_sizes = tuple(env.team_sizes)
+        self.num_agents = sum(self.team_sizes)
+        self.num_cells = c = env.num_cells
+        self.num_states = c**self.num_agents
+        self.num_joint = tuple(NUM_ACTIONS**k for k in self.team_sizes)
+
+    @cached_property
+    def cells(self) -> np.ndarray:
+        """(S, n) the agents' cells in every position state."""
+        s = np.arange(self.num_states)
+        n, c = self.num_agents, self.num_cells
+        return np.stack([(s // c ** (n - 1 - i)) % c for i in range(n)], axis=-1)
+
+    def state_index(self, cells: np.ndarray) -> np.ndarray:
+        """Position-state index of cell tuples ``(..., n)``."""
+        cells = np.asarray(cells, np.int64)
+        n, c = self.num_agents, self.num_cells
+        weights = c ** np.arange(n - 1, -1, -1, dtype=np.int64)
+        return cells @ weights
+
+    @cached_property
+    def moved_cell(self) -> np.ndarray:
+        """(C, 5) the cell an agent reaches from each cell with each action."""
+        c = np.arange(self.num_cells)
+        row, col = c // self.width, c % self.width
+        r = np.clip(row[:, None] + MOVES[None, :, 0], 0, self.height - 1)
+        q = np.clip(col[:, None] + MOVES[None, :, 1], 0, self.width - 1)
+        return r * self.width + q
+
+    def joint_actions(self, team: int) -> np.ndarray:
+        """(5^k, k) the agents' actions of every joint action index of ``team``."""
+        k = self.team_sizes[team]
+        j = np.arange(NUM_ACTIONS**k)
+        return np.stack([(j // NUM_ACTIONS ** (k - 1 - i)) % NUM_ACTIONS for i in range(k)],
+                        axis=-1).reshape(-1, k)
+
+    @cached_property
+    def _tables(self):
+        k0, k1 = self.team_sizes
+        j0, j1 = self.joint_actions(0), self.joint_actions(1)
+        cells = self.cells  # (S, n)
+        a0 = np.broadcast_to(j0[:, None, :], (len(j0), len(j1), k0))
+        a1 = np.broadcast_to(j1[None, :, :], (len(j0), len(j1), k1))
+        acts = np.concatenate([a0, a1], axis=-1)  # (J0, J1, n)
+        n = self.num_agents
+        new = self.moved_cell[cells[:, None, None, :], acts[None]]  # (S, J0, J1, n)
+        nxt = self.state_index(new)
+        pred, prey = new[..., :k0], new[..., k0:]
+        caught = np.any(pred[..., :, None] == prey[..., None, :], axis=-2)  # (S, J0, J1, k1)
+        reward = self.env.catch_reward * caught.sum(-1).astype(np.float64)
+        assert new.shape[-1] == n
+        return nxt, reward
+
+    @property
+    def next_state(self) -> np.ndarray:
+        """(S, 5^k0, 5^k1) the next position state of every state and joint action pair."""
+        return self._tables[0]
+
+    @property
+    def reward(self) -> np.ndarray:
+        """(S, 5^k0, 5^k1) team 0's reward of every transition."""
+        return self._tables[1]
+
+    @cached_property
+    def initial_distribution(self) -> np.ndarray:
+        """(S,) rho_0: uniform over the states whose agents are on distinct cells."""
+        c = np.sort(self.cells, axis=-1)
+        distinct = np.all(c[:, 1:] != c[:, :-1], axis=-1) if self.num_agents > 1 else (
+            np.ones(self.num_states, bool))
+        return distinct / distinct.sum()
+
+    def states(self, t: int | np.ndarray = 0) -> GridState:
+        """Every position state at time(s) ``t`` as a batched env state (leading axis S)."""
+        cells = self.cells
+        pos = np.stack([cells // self.width, cells % self.width], axis=-1).astype(np.float32)
+        t = np.broadcast_to(np.asarray(t, np.int32), (self.num_states,))
+        return GridState(pos=jnp.asarray(pos), t=jnp.asarray(t))
+
+    # ---- policies -----------------------------------------------------------------------
+    def joint(self, probs, team: int) -> np.ndarray:
+        """A team's policy as a joint table ``(horizon, S, 5^k)``; see the module docstring."""
+        p = np.asarray(probs, np.float64)
+        h, s, k, j = self.horizon, self.num_states, self.team_sizes[team], self.num_joint[team]
+        if p.ndim == 4:
+            if p.shape != (h, s, k, NUM_ACTIONS):
+                raise ValueError(f"team {team} per-agent table has shape {p.shape}, expected "
+                                 f"{(h, s, k, NUM_ACTIONS)}")
+            out = p[:, :, 0, :]
+            for i in range(1, k):
+                out = (out[..., :, None] * p[:, :, i, None, :]).reshape(h, s, -1)
+            p = out
+        elif p.ndim != 3 or p.shape != (h, s, j):
+            raise ValueError(f"team {team} policy has shape {p.shape}; expected a per-agent "
+                             f"table {(h, s, k, NUM_ACTIONS)} or a joint table {(h, s, j)}")
+        if np.any(p < -1e-9) or np.any(np.abs(p.sum(-1) - 1) > 1e-6):
+            raise ValueError(f"team {team} policy is not a probability table")
+        return p
+
+    def uniform(self, team: int) -> np.ndarray:
+        """The uniformly random per-agent table of ``team``."""
+        k = self.team_sizes[team]
+        return np.full((self.horizon, self.num_states, k, NUM_ACTIONS), 1 / NUM_ACTIONS)
+
+    def _rho(self, init) -> np.ndarray:
+        if init is None:
+            return self.initial_distribution
+        rho = np.asarray(init, np.float64)
+        if rho.shape == ():
+            out = np.zeros(self.num_states)
+            out[int(rho)] = 1.0
+            return out
+        if rho.shape != (self.num_states,) or abs(rho.sum() - 1) > 1e-9 or np.any(rho < 0):
+            raise ValueError("init must be a state index or a distribution over the S states")
+        return rho
+
+    # ---- backward induction -------------------------------------------------------------
+    def _q(self, v_next: np.ndarray) -> np.ndarray:
+        return self.reward + v_next[self.next_state]  # (S, J0, J1)
+
+    def values(self, probs0, probs1, best_response: int | None = None) -> np.ndarray:
+        """(horizon + 1, S) team-0 values of every (time, state).
+
+        With ``best_response=None`` both policies are followed; with ``0`` (``1``) that team
+        plays a best response to the other's policy (team 0 maximises, team 1 minimises
+        team 0's return) and its own table is ignored.
+        """
+        q0 = None if best_response == 0 else self.joint(probs0, 0)
+        q1 = None if best_response == 1 else self.joint(probs1, 1)
+        v = np.zeros((self.horizon + 1, self.num_states))
+        for t in range(self.horizon - 1, -1, -1):
+            q = self._q(v[t + 1])
+            if best_response == 0:
+                v[t] = np.einsum("sab,sb->sa", q, q1[t]).max(-1)
+            elif best_response == 1:
+                v[t] = np.einsum("sab,sa->sb", q, q0[t]).min(-1)
+            else:
+                v[t] = np.einsum("sab,sa,sb->s", q, q0[t], q1[t])
+        return v
+
+    def evaluate(self, probs0, probs1, init=None) -> ExactResult:
+        """Exact value, best responses, NashConv and exploitability of a policy pair."""
+        rho = self._rho(init)
+        value = float(rho @ self.values(probs0, probs1)[0])
+        br0 = float(rho @ self.values(probs0, probs1, best_response=0)[0])
+        br1 = -float(rho @ self.values(probs0, probs1, best_response=1)[0])
+        return ExactResult(value=value, br0=br0, br1=br1)
+
+    def solve(self, init=None, tol: float = 1e-12) -> GameSolution:
+        """Solve the game exactly (one Nash equilibrium, joint strategies per team)."""
+        from zacl.zerosum.nash import solve_zero_sum_batch
+
+        h, s = self.horizon, self.num_states
+        j0, j1 = self.num_joint
+        v = np.zeros((h + 1, s))
+        x = np.zeros((h, s, j0))
+        y = np.zeros((h, s, j1))
+        num_lps = 0
+        for t in range(h - 1, -1, -1):
+            q = self._q(v[t + 1])
+            lower = q.min(-1).max(-1)  # team 0's pure maximin
+            upper = q.max(-2).min(-1)  # team 1's pure minimax
+            saddle = upper - lower <= tol
+            idx = np.nonzero(saddle)[0]
+            x[t, idx, q[idx].min(-1).argmax(-1)] = 1.0
+            y[t, idx, q[idx].max(-2).argmin(-1)] = 1.0
+            v[t, idx] = lower[idx]
+            rest = np.nonzero(~saddle)[0]
+            if rest.size:
+                keys = np.round(q[rest].reshape(rest.size, -1), 12)
+                _, first, inverse = np.unique(keys, axis=0, return_index=True,
+                                              return_inverse=True)
+                xs, ys, vals = solve_zero_sum_batch(q[rest[first]])
+                inverse = inverse.reshape(-1)
+                x[t, rest], y[t, rest], v[t, rest] = xs[inverse], ys[inverse], vals[inverse]
+                num_lps += len(first)
+        value = float(self._rho(init) @ v[0])
+        return GameSolution(value=value, values=v, joint0=x, joint1=y, num_lps=num_lps)
+
+
+def factor_joint(joint: np.ndarray, k: int, atol: float = 1e-9):
+    """Split a joint table ``(..., 5^k)`` into per-agent marginals ``(..., k, 5)``.
+
+    Returns ``(marginals, exact)`` where ``exact`` says whether the joint distribution is
+    the product of its marginals everywhere (within ``atol``), i.e. whether independent
+    per-agent policies can play it.
+    """
+    joint = np.asarray(joint, np.float64)
+    lead = joint.shape[:-1]
+    p = joint.reshape(lead + (NUM_ACTIONS,) * k)
+    axes = range(len(lead), len(lead) + k)
+    marg = np.stack([p.sum(axis=tuple(a for a in axes if a != ax)) for ax in axes], axis=-2)
+    prod = marg[..., 0, :]
+    for i in range(1, k):
+        prod = (prod[..., :, None] * marg[..., i, None, :]).reshape(lead + (-1,))
+    return marg, bool(np.allclose(prod, joint, atol=atol))
+
+
+def policy_tables(env: GridPursuit, logits_fn_team0: Callable, logits_fn_team1: Callable,
+                  model: PursuitModel | None = None):
+    """Per-agent probability tables of two actors on every (time, state) of ``env``.
+
+    ``logits_fn_teamX`` maps that team's observations ``(batch, k, obs_dim)`` (its agents'
+    rows of ``env.observe``, in agent order) to logits ``(batch, k, 5)``; numpy or JAX
+    arrays. Returns ``(probs0, probs1)`` of shapes ``(horizon, S, k0, 5)`` and
+    ``(horizon, S, k1, 5)`` (softmax of the logits, float64).
+    """
+    model = model or PursuitModel(env)
+    h, s = env.horizon, model.num_states
+    cells = model.cells
+    pos = np.stack([cells // env.width, cells % env.width], axis=-1).astype(np.float32)
+    pos = np.broadcast_to(pos[None], (h,) + pos.shape).reshape(h * s, -1, 2)
+    t = np.repeat(np.arange(h, dtype=np.int32), s)
+    obs = jax.jit(jax.vmap(env.observe))(GridState(pos=jnp.asarray(pos), t=jnp.asarray(t)))
+    out = []
+    for team, fn in enumerate((logits_fn_team0, logits_fn_team1)):
+        sl = env.team_slices[team]
+        logits = np.asarray(fn(obs[:, sl]), np.float64)
+        k = env.team_sizes[team]
+        if logits.shape != (h * s, k, NUM_ACTIONS):
+            raise ValueError(f"team {team} logits have shape {logits.shape}, expected "
+                             f"{(h * s, k, NUM_ACTIONS)}")
+        logits = logits - logits.max(-1, keepdims=True)
+        p = np.exp(logits)
+        out.append((p / p.sum(-1, keepdims=True)).reshape(h, s, k, NUM_ACTIONS))
+    return out[0], out[1]
+
+
+def exact_exploitability(env: GridPursuit, probs0, probs1, init=None) -> ExactResult:
+    """Exact value / best responses / exploitability of a policy pair on ``env``."""
+    return PursuitModel(env).evaluate(probs0, probs1, init=init)
+
+
+def solve_game(env: GridPursuit, init=None) -> GameSolution:
+    """The exact game value and a Nash equilibrium of ``env``."""
+    return PursuitModel(env).solve(init=init)
