@@ -39,7 +39,12 @@ def run_cli(argv, capsys):
     (["train", "predator-prey", "--set", "env.hard_boundary=maybe"], "hard_boundary"),
     (["train", "predator-prey", "--set", "lr=nan"], "lr"),
     (["train", "predator-prey", "--set", "score_floor=-1"], "score_floor"),
-    (["train", "predator-prey", "--algo", "mappo", "--set", "curriculum=true"], "ensemble"),
+    (["train", "predator-prey", "--algo", "mappo", "--set", "curriculum=true",
+      "--set", "ensemble=1"], "ensemble"),
+    (["train", "predator-prey", "--curriculum", "plr"], "--curriculum"),
+    (["train", "predator-prey", "--algo", "psro", "--steps", "50000"], "--steps"),
+    (["train", "predator-prey", "--algo", "fsp", "--set", "groups=3"], "groups"),
+    (["train", "predator-prey", "--set", "pfsp_uniform=2"], "pfsp_uniform"),
     (["train", "predator-prey", "--set", "minibatches=100000"], "minibatches"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(argv, option, capsys, tmp_path):

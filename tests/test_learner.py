@@ -341,7 +341,7 @@ def test_rollout_restarts_from_buffer_states(run, env):
     # (envs whose episode ended on the previous rollout's last step) and those inside it.
     n_starts = done[:-1].sum() + np.asarray(ts.fresh).sum()
     assert float(stats["from_buffer"]) == float(stats["starts"]) == n_starts
-    assert float(stats["episodes"]) == done.sum()
+    assert float(stats["eps_env"].sum()) == done.sum()
 
 
 def test_buffer_grows_and_stays_delta_apart(run, env):

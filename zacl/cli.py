@@ -11,13 +11,27 @@ import dataclasses
 import json
 import sys
 
-from zacl.config import ALGOS, ConfigError, TrainConfig, apply_overrides, validate
+from zacl.config import ALGOS, CURRICULA, ConfigError, TrainConfig, apply_overrides, validate
 
 EPILOG_TRAIN = """\
 examples:
   zacl train predator-prey --algo zacl --steps 2000000 --out runs/zacl
   zacl train predator-prey --algo mappo --steps 2e6 --seeds 3 --out runs/mappo \\
       --set num_envs=200 --set env.num_obstacles=3
+  zacl train predator-prey --algo fsp --curriculum zacl --steps 2e6 --out runs/fsp-zacl
+  zacl train predator-prey --algo psro --set psro_population=3 --steps 3e6 --out runs/psro
+
+algos (all on the same MAPPO learner; --curriculum combines with every one):
+  zacl      self-play (latest vs latest) with the ZACL curriculum (3 critics per team)
+  mappo     self-play without curriculum (the same as selfplay)
+  selfplay  latest vs latest
+  fsp       half the envs train each team against a uniformly drawn past snapshot of the
+            other (pool_size snapshots, one every snapshot_every iterations)
+  pfsp      as fsp, opponents drawn in proportion to (1 - x)^2 of the learner's estimated
+            win rate x (its return's position in the range horizon * reward_bounds)
+  psro      psro_population best responses per team to the other's Nash meta-strategy
+            (payoff matrix simulated, meta-game solved by LP; payoff steps are samples)
+  rnad      self-play on R-NaD's transformed reward (rnad_eta, rnad_reg_every)
   zacl train --resume runs/zacl --steps 4000000
 
 --set keys (paper Table 2 defaults; see docs/design.md):
@@ -87,9 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("env", nargs="?", metavar="ENV",
                    help=f"environment name: {', '.join(registered())}")
-    t.add_argument("--algo", choices=ALGOS, default=None,
-                   help="zacl (curriculum on, 3 critics per team) or mappo (no curriculum, one "
-                   "critic); default zacl")
+    t.add_argument("--algo", choices=ALGOS, default=None, metavar="ALGO",
+                   help=f"training scheme: {', '.join(ALGOS)} (see below); default zacl")
+    t.add_argument("--curriculum", choices=CURRICULA, default=None,
+                   help="initial-state curriculum: zacl (value-ensemble buffer) or none; "
+                   "default zacl for --algo zacl, none otherwise")
     t.add_argument("--steps", type=_steps, default=None, metavar="N",
                    help="env steps per seed to train for (a new run: default 2e6; with "
                    "--resume: the new total, default the run's own). One step = one joint "
@@ -126,7 +142,8 @@ def _train(args) -> int:
     prog = "zacl train"
     try:
         if args.resume:
-            if args.env or args.algo or args.out or args.set or args.seeds != 1:
+            if (args.env or args.algo or args.out or args.set or args.seeds != 1
+                    or args.curriculum):
                 return _fail(prog, "--resume: give only --steps with --resume (the run's own "
                              "config is used)")
             try:
@@ -147,6 +164,8 @@ def _train(args) -> int:
                              f"{', '.join(envs.registered())})")
             cfg = TrainConfig(env=args.env, algo=args.algo or "zacl")
             cfg = apply_overrides(cfg, args.set)
+            if args.curriculum is not None:
+                cfg = dataclasses.replace(cfg, curriculum=args.curriculum == "zacl")
             validate(cfg)
             check_new_run_dir(args.out)
             try:

@@ -11,7 +11,12 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-ALGOS = ("zacl", "mappo")
+#: training schemes; ``zacl`` is self-play with the curriculum, ``mappo`` self-play without
+ALGOS = ("zacl", "mappo", "selfplay", "fsp", "pfsp", "psro", "rnad")
+#: the opponent scheme behind each algo
+SCHEMES = {"zacl": "selfplay", "mappo": "selfplay", "selfplay": "selfplay", "fsp": "fsp",
+           "pfsp": "pfsp", "psro": "psro", "rnad": "selfplay"}
+CURRICULA = ("none", "zacl")
 
 
 @dataclass(frozen=True)
@@ -47,16 +52,25 @@ class TrainConfig:
     rescore: str = "latest"  # latest | running_average | stale
     max_insert: int = 256  # candidates accepted per iteration at most
     score_floor: float = 1e-8
+    # zero-sum schemes (SPEC 3)
+    groups: int = 5  # opponent groups per learning team (fsp, pfsp, psro, exploit)
+    pool_size: int = 20  # snapshots kept per team (fsp, pfsp)
+    snapshot_every: int = 10  # iterations between snapshots (fsp, pfsp)
+    pfsp_uniform: float = 0.1  # uniform share of PFSP's opponent distribution
+    winrate_rate: float = 0.1  # EMA rate of PFSP's win-rate estimates
+    psro_population: int = 3  # policies per team PSRO trains
+    psro_eval_episodes: int = 100  # episodes per payoff-matrix entry (PSRO)
+    rnad_eta: float = 0.2  # R-NaD regularisation strength
+    rnad_reg_every: int = 50  # iterations between R-NaD regularisation-policy updates
     # host loop
     iters_per_call: int = 10  # iterations scanned inside one jitted call
     checkpoint_every: int = 50  # iterations between checkpoints
     devices: int = 1  # shard the seed axis over this many devices
 
     def resolved(self) -> TrainConfig:
-        """Fill the algo-dependent defaults (ensemble size, curriculum switch)."""
-        zacl = self.algo == "zacl"
-        ens = self.ensemble or (3 if zacl else 1)
-        cur = zacl if self.curriculum is None else self.curriculum
+        """Fill the algo-dependent defaults (curriculum switch, ensemble size)."""
+        cur = (self.algo == "zacl") if self.curriculum is None else self.curriculum
+        ens = self.ensemble or (3 if cur and self.score == "variance" else 1)
         return dataclasses.replace(self, ensemble=ens, curriculum=cur)
 
     @classmethod
@@ -84,8 +98,8 @@ KEY_HELP = {
     "epochs": "PPO epochs per iteration",
     "minibatches": "minibatches per epoch (>= 2 so critics see different splits)",
     "hidden": "MLP hidden sizes, e.g. 64,64",
-    "ensemble": "critics per team (0 = by algo: zacl 3, mappo 1)",
-    "curriculum": "state-buffer curriculum on/off (none = by algo)",
+    "ensemble": "critics per team (0 = 3 with the variance curriculum, else 1)",
+    "curriculum": "state-buffer curriculum on/off (none = by algo; also --curriculum)",
     "p_exp": "probability that an episode starts from the buffer",
     "capacity": "buffer capacity K",
     "delta": "minimum state distance for insertion",
@@ -94,6 +108,15 @@ KEY_HELP = {
     "rescore": "stored scores each iteration: latest | running_average | stale",
     "max_insert": "most candidates accepted into the buffer per iteration",
     "score_floor": "added to every score when sampling from the buffer",
+    "groups": "opponent groups per learning team (fsp, pfsp, psro, exploit)",
+    "pool_size": "past snapshots kept per team (fsp, pfsp)",
+    "snapshot_every": "iterations between pool snapshots (fsp, pfsp)",
+    "pfsp_uniform": "uniform share mixed into PFSP's (1-x)^2 opponent weights",
+    "winrate_rate": "EMA rate of PFSP's per-opponent win-rate estimates",
+    "psro_population": "policies per team that PSRO trains (budget split evenly)",
+    "psro_eval_episodes": "simulated episodes per PSRO payoff-matrix entry",
+    "rnad_eta": "R-NaD reward-transform strength eta",
+    "rnad_reg_every": "iterations between R-NaD regularisation-policy updates",
     "iters_per_call": "iterations per jitted call (= per log point)",
     "checkpoint_every": "iterations between checkpoints",
     "devices": "devices to shard the seeds over",
@@ -172,7 +195,8 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.algo not in ALGOS:
         raise ConfigError("--algo", f"unknown algo {cfg.algo!r} (choose from {', '.join(ALGOS)})")
     positive = ["num_envs", "epochs", "minibatches", "iters_per_call", "checkpoint_every",
-                "devices", "max_insert"]
+                "devices", "max_insert", "groups", "pool_size", "snapshot_every",
+                "psro_population", "psro_eval_episodes", "rnad_reg_every"]
     for name in positive:
         if getattr(cfg, name) < 1:
             raise ConfigError(f"--set {name}", f"must be >= 1, got {getattr(cfg, name)}")
@@ -206,7 +230,11 @@ def validate(cfg: TrainConfig) -> None:
                  "score_floor"):
         if getattr(cfg, name) <= 0:
             raise ConfigError(f"--set {name}", f"must be > 0, got {getattr(cfg, name)}")
-    for name in ("value_coef", "entropy_coef"):
+    if not 0.0 <= cfg.pfsp_uniform <= 1.0:
+        raise ConfigError("--set pfsp_uniform", f"must lie in [0, 1], got {cfg.pfsp_uniform}")
+    if not 0.0 < cfg.winrate_rate <= 1.0:
+        raise ConfigError("--set winrate_rate", f"must lie in (0, 1], got {cfg.winrate_rate}")
+    for name in ("value_coef", "entropy_coef", "rnad_eta"):
         if getattr(cfg, name) < 0:
             raise ConfigError(f"--set {name}", f"must be >= 0, got {getattr(cfg, name)}")
     r = cfg.resolved()

@@ -49,13 +49,22 @@ class Run:
     seeds: int
     total_steps: int
     out: str
+    #: (team, pool capacity) for an exploitability run; see zacl.evaluation.exploit
+    frozen: tuple | None = None
+    #: applied to the freshly initialised (vmapped) state, e.g. to load a frozen team
+    init_hook: object = None
 
     def __post_init__(self):
         self.env = make(self.cfg.env, **self.cfg.env_kwargs)
-        self.trainer = Trainer(self.env, self.cfg)
+        self.trainer = Trainer(self.env, self.cfg, frozen=self.frozen)
         self.cfg = self.trainer.cfg  # resolved
         spi = self.trainer.steps_per_iteration
         self.total_iters = max(1, math.ceil(self.total_steps / spi))
+        self.generations: list[int] = []  # PSRO: iterations at which generations end
+        if self.trainer.scheme == "psro" and self.frozen is None:
+            from zacl.zerosum import psro
+
+            self.total_iters, self.generations = psro.plan(self.trainer, self.total_steps)
         self.mesh = None
         if self.cfg.devices > 1:
             devs = jax.devices()
@@ -71,7 +80,10 @@ class Run:
     # ---- pure parts, batched over seeds ---------------------------------------------------
     def init_state(self):
         keys = jax.vmap(jax.random.PRNGKey)(self.cfg.seed + jnp.arange(self.seeds))
-        return self._place(jax.jit(jax.vmap(self.trainer.init))(keys))
+        ts = jax.jit(jax.vmap(self.trainer.init))(keys)
+        if self.init_hook is not None:
+            ts = self.init_hook(ts)
+        return self._place(ts)
 
     def _place(self, ts):
         if self.mesh is None:
@@ -130,15 +142,19 @@ def load_run(out: str, total_steps: int | None = None) -> Run:
 
 
 def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
-                n_steps: int) -> dict:
+                n_steps: int, extra_steps: int = 0) -> dict:
     """Reduce the stacked metrics of one call (seeds, iters) to one JSON record."""
     m = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
-    rec = {"iteration": iteration, "env_steps": iteration * run.trainer.steps_per_iteration,
+    rec = {"iteration": iteration,
+           "env_steps": iteration * run.trainer.steps_per_iteration + extra_steps,
            "wall_s": round(wall, 3), "sps": round(n_steps / dt, 1)}
     episodes = m.pop("episodes").sum(axis=1)  # per seed
+    for k in [k for k in m if k.startswith("ep/")]:  # sums over finished episodes
+        rec[k] = float((m.pop(k).sum(axis=1) / np.maximum(episodes, 1)).mean())
     per_seed = {}
     for name in run.env.team_names:
-        ret = m.pop(f"{name}/return_sum").sum(axis=1) / np.maximum(episodes, 1)
+        eps = m.pop(f"{name}/episodes").sum(axis=1)
+        ret = m.pop(f"{name}/return_sum").sum(axis=1) / np.maximum(eps, 1)
         rec[f"{name}_return"] = float(ret.mean())
         per_seed[f"{name}_return"] = [float(x) for x in ret]
     rec["episodes"] = float(episodes.sum())
@@ -239,9 +255,12 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
     start = time.perf_counter()  # wall time includes compilation
     it, last_ckpt, steady_steps, steady_time = done_iters, done_iters, 0, 0.0
 
+    def extra():  # samples outside rollouts (PSRO's payoff estimation), equal over seeds
+        return int(np.max(np.asarray(ts.extra_steps)))
+
     def save():
         checkpoint.save(run.path(CKPT_FILE), ts, {
-            "iteration": it, "env_steps": it * spi,
+            "iteration": it, "env_steps": it * spi + extra(),
             "wall_s": wall_before + time.perf_counter() - start})
 
     _write_atomic(run.path(CONFIG_FILE), json.dumps(run.config_record(), indent=2))
@@ -250,6 +269,11 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
     stop = _StopFlag()
     with stop:
         chunk = run.chunk_fn(ts).lower(ts, jnp.int32(1)).compile()
+        estimator = None
+        if run.generations:
+            from zacl.zerosum import psro
+
+            estimator = psro.PayoffEstimator(run.trainer)
         compile_s = time.perf_counter() - start
         writer = _writer(run.out)
         bar = _progress(run.total_iters * spi, done_iters * spi, progress)
@@ -257,6 +281,9 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
             with open(run.path(METRICS_FILE), "a") as mf:
                 while it < run.total_iters and stop.signum is None:
                     k = min(run.cfg.iters_per_call, run.total_iters - it)
+                    ahead = [g for g in run.generations if g > it]
+                    if ahead:  # a PSRO generation ends exactly at a call's end
+                        k = min(k, ahead[0] - it)
                     t0 = time.perf_counter()
                     new_ts, metrics = chunk(ts, jnp.int32(k))
                     jax.block_until_ready(new_ts)
@@ -265,8 +292,12 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
                     ts, it = new_ts, it + k
                     steady_steps += k * spi * run.seeds
                     steady_time += dt
+                    if it in run.generations:
+                        gen = run.generations.index(it) + 1
+                        ts = psro.end_generation(estimator, ts, gen,
+                                                 jax.random.PRNGKey(run.cfg.seed * 7919 + gen))
                     wall = wall_before + time.perf_counter() - start
-                    rec = _log_record(run, it, metrics, wall, dt, k * spi * run.seeds)
+                    rec = _log_record(run, it, metrics, wall, dt, k * spi * run.seeds, extra())
                     mf.write(json.dumps(rec) + "\n")
                     mf.flush()
                     if writer is not None:
@@ -293,7 +324,8 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
     wall = wall_before + time.perf_counter() - start
     summary = {
         "env": run.cfg.env, "algo": run.cfg.algo, "seeds": run.seeds,
-        "env_steps": it * spi, "env_steps_all_seeds": it * spi * run.seeds, "iterations": it,
+        "env_steps": it * spi + extra(), "env_steps_all_seeds": (it * spi + extra()) * run.seeds,
+        "iterations": it, "payoff_steps": extra(),
         "wall_s": round(wall, 2), "compile_s": round(compile_s, 2),
         "sps": round(steady_steps / steady_time, 1) if steady_time else None,
     }

@@ -70,6 +70,9 @@ class TeamEnv(abc.ABC):
     horizon: int
     #: human-readable team names, e.g. ("predator", "prey")
     team_names: tuple[str, str] = ("team0", "team1")
+    #: least and greatest team-0 reward of one step, or None if unbounded or unknown; PFSP
+    #: maps episodic returns to win rates with it
+    reward_bounds: tuple[float, float] | None = None
 
     # ---- to implement -------------------------------------------------------------------
     @abc.abstractmethod

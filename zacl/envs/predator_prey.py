@@ -231,6 +231,13 @@ class PredatorPrey(TeamEnv):
     def episode_start(self, state):
         return state.replace(t=jnp.zeros_like(state.t))
 
+    @property
+    def reward_bounds(self) -> tuple[float, float]:
+        """Least and greatest team-0 (predator) reward of one step."""
+        cfg = self.cfg
+        per = cfg.num_prey if cfg.catch_reward == "any" else cfg.num_prey * cfg.num_predators
+        return 0.0, cfg.reward_scale * per
+
     # ---- views --------------------------------------------------------------------------
     def _entity_features(self, state):
         return jnp.concatenate([state.pos, state.vel, jnp.asarray(self._types)], axis=-1)

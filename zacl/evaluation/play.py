@@ -66,3 +66,43 @@ def versus_random(env: TeamEnv, hidden, actor_params, key, episodes: int = 1000,
         out[name] = {"team0_return_mean": float(ret[:, 0].mean()),
                      "team0_return_std": float(ret[:, 0].std()), "episodes": episodes}
     return out
+
+
+def make_matchup(trainer, episodes: int):
+    """A jitted ``f(key, params0, params1) -> (episodes, 2)`` of per-episode team returns.
+
+    ``params0`` and ``params1`` are the two teams' actor parameters with a leading axis of
+    length ``episodes``: episode ``e`` is played by the policies ``params*[e]`` (sampled
+    actions, the trainer's networks and action heads), from the env's default initial
+    distribution to the end of its horizon or termination. Stack the same parameters to play
+    one policy pair; gather slots of a pool to play a mixture or a whole payoff matrix.
+    """
+    from zacl.learner.mappo import sample_heads
+
+    env = trainer.env
+
+    def one(key, p0, p1):
+        k0, key = jax.random.split(key)
+        state = env.sample_initial_state(k0)
+
+        def step(carry, k):
+            state, ret, alive = carry
+            ka, ke = jax.random.split(k)
+            obs = env.observe(state)
+            acts = []
+            for i, (p, sl) in enumerate(zip((p0, p1), env.team_slices, strict=True)):
+                logits = trainer.actors[i].logits(p, obs[sl])
+                acts.append(sample_heads(jax.random.fold_in(ka, i), logits, trainer.dims))
+            nxt, r, term, trunc, _ = env.step_env(ke, state, jnp.concatenate(acts, axis=0))
+            ret = ret + r * alive
+            alive = alive * (1.0 - (term | trunc).astype(jnp.float32))
+            return (nxt, ret, alive), None
+
+        init = (state, jnp.zeros((2,)), jnp.ones(()))
+        (_, ret, _), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
+        return ret
+
+    def play(key, params0, params1):
+        return jax.vmap(one)(jax.random.split(key, episodes), params0, params1)
+
+    return jax.jit(play)

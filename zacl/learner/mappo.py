@@ -15,6 +15,18 @@ training state and whose ``iterate(state)`` is one pure iteration of paper Alg. 
 
 With ``cfg.curriculum`` off and ``m = 1`` this is plain MAPPO. Team-level critics: one
 value per team per global state.
+
+Zero-sum schemes (:mod:`zacl.zerosum`) share this learner. The ``num_envs`` environments
+form static blocks: in self-play (``selfplay``, ``zacl``, ``mappo``, ``rnad``) both teams'
+latest policies play every environment and learn from all of it. With opponent pools
+(``fsp``, ``pfsp``, ``psro``) the first half of the environments trains team 0's latest
+policy against team 1's pool and the second half trains team 1 against team 0's pool; each
+half is split into ``groups`` groups that draw one opponent each per rollout, and the
+opponents' parameters are gathered from the stacked pool and applied under ``vmap`` over
+the groups. An exploitability run freezes one team: every environment trains the other
+team's latest policy against the frozen team's pool (a single policy or a mixture). A team
+learns only from the environments in which its latest policy plays. R-NaD transforms the
+rewards the learner sees (:mod:`zacl.zerosum.rnad`); logged returns are always the game's.
 """
 
 from __future__ import annotations
@@ -23,16 +35,19 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
-from zacl.config import ConfigError, TrainConfig
+from zacl.config import SCHEMES, ConfigError, TrainConfig
 from zacl.curriculum import buffer as cbuf
 from zacl.curriculum import scores as cscores
 from zacl.envs.base import TeamEnv
 from zacl.learner.gae import gae, td_errors
 from zacl.learner.value_norm import ValueNorm
 from zacl.networks import Actor, CriticEnsemble
+from zacl.zerosum import pool as zpool
+from zacl.zerosum import rnad as zrnad
 
 
 @struct.dataclass
@@ -49,6 +64,10 @@ class TrainState:
     buffer: Any  # StateBuffer, or None without curriculum
     key: jax.Array
     iteration: jax.Array
+    pools: tuple = (None, None)  # per team OpponentPool, or None where the team has none
+    rnad: Any = None  # R-NaD regularisation policies, or None
+    extra_steps: Any = None  # () int32: samples spent outside rollouts (PSRO payoffs)
+    payoff: Any = None  # PSRO: (P, P) team-0 returns of pool slot pairs, or None
 
 
 class Transition(NamedTuple):
@@ -56,7 +75,7 @@ class Transition(NamedTuple):
     glob: jax.Array
     actions: jax.Array
     logp: jax.Array
-    reward: jax.Array
+    reward: jax.Array  # what the learner optimises (the game's reward unless R-NaD)
     terminated: jax.Array
     truncated: jax.Array
     final_glob: jax.Array
@@ -78,18 +97,53 @@ def _categorical(key, logits):
     return jnp.minimum(a, logits.shape[-1] - 1)
 
 
-class Trainer:
-    """Pure functions for one configuration; holds no mutable state."""
+def sample_heads(key, logits, dims):
+    """Sample every action head; ``logits`` (..., sum(dims)). One head: actions (...),
+    several: (..., heads)."""
+    if len(dims) == 1:
+        return _categorical(key, logits)
+    parts = jnp.split(logits, np.cumsum(dims)[:-1], axis=-1)
+    keys = jax.random.split(key, len(dims))
+    return jnp.stack([_categorical(k, p) for k, p in zip(keys, parts, strict=True)], axis=-1)
 
-    def __init__(self, env: TeamEnv, cfg: TrainConfig):
+
+def logp_heads(logits, actions, dims):
+    """Log-probability of ``actions`` (summed over heads) and the policy entropy."""
+    parts = [logits] if len(dims) == 1 else jnp.split(logits, np.cumsum(dims)[:-1], axis=-1)
+    acts = [actions] if len(dims) == 1 else [actions[..., h] for h in range(len(dims))]
+    logp, ent = 0.0, 0.0
+    for p, a in zip(parts, acts, strict=True):
+        lp = jax.nn.log_softmax(p)
+        logp = logp + jnp.take_along_axis(lp, a[..., None], -1)[..., 0]
+        ent = ent - jnp.sum(jnp.exp(lp) * lp, axis=-1)
+    return logp, ent
+
+
+def make_actor(env: TeamEnv, n_agents: int, cfg: TrainConfig):
+    """The actor network of one team of ``n_agents`` for ``env`` and ``cfg``."""
+    dims = tuple(env.action_dims)
+    out = dims[0] if len(dims) == 1 else dims
+    return Actor(env.obs_dim, n_agents, out, cfg.hidden)
+
+
+class Trainer:
+    """Pure functions for one configuration; holds no mutable state.
+
+    ``frozen = (team, capacity)`` builds an exploitability learner: ``team`` never learns
+    and plays from a pool of ``capacity`` policies (filled in by the caller, see
+    :mod:`zacl.evaluation.exploit`); the other team trains against it.
+    """
+
+    def __init__(self, env: TeamEnv, cfg: TrainConfig, frozen: tuple[int, int] | None = None):
         cfg = cfg.resolved()
         self.env, self.cfg = env, cfg
         self.T = cfg.rollout_len or env.horizon
         self.B = cfg.num_envs
         self.m = cfg.ensemble
-        self.actors = [
-            Actor(env.obs_dim, n, env.num_actions, cfg.hidden) for n in env.team_sizes
-        ]
+        self.dims = tuple(env.action_dims)
+        self.scheme = SCHEMES[cfg.algo]
+        self.frozen = frozen
+        self.actors = [make_actor(env, n, cfg) for n in env.team_sizes]
         self.critic = CriticEnsemble(env.global_dim, self.m, cfg.hidden)
         self.tx = optax.chain(
             optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr, eps=cfg.adam_eps)
@@ -99,6 +153,51 @@ class Trainer:
             raise ConfigError("--set minibatches", f"num_envs * rollout_len = {n} must be >= "
                               f"minibatches = {cfg.minibatches}")
         self.mb_size = n // cfg.minibatches
+        self._layout()
+
+    def _layout(self):
+        """Static env blocks: per team the slice its latest policy plays (``lat``, or None)
+        and the slice its pool plays (``opp``, or None) in ``ngroups`` groups."""
+        cfg, B = self.cfg, self.B
+        self.lat, self.opp, self.ngroups = [None, None], [None, None], [0, 0]
+        self.pool_mode, self.pool_cap = [None, None], [0, 0]
+        if self.frozen is not None:
+            f, cap = self.frozen
+            if f not in (0, 1):
+                raise ConfigError("--team", f"team index must be 0 or 1, got {f}")
+            if B % cfg.groups:
+                raise ConfigError("--set groups", f"num_envs = {B} is not divisible by "
+                                  f"groups = {cfg.groups}")
+            self.lat[1 - f] = slice(0, B)
+            self.opp[f], self.ngroups[f] = slice(0, B), cfg.groups
+            self.pool_mode[f], self.pool_cap[f] = "weights", cap
+        elif self.scheme in ("fsp", "pfsp", "psro"):
+            if B % (2 * cfg.groups):
+                raise ConfigError("--set groups", f"{cfg.algo} splits num_envs = {B} into 2 x "
+                                  f"groups = {2 * cfg.groups} equal groups; it does not divide")
+            h = B // 2
+            self.lat = [slice(0, h), slice(h, B)]
+            self.opp = [slice(h, B), slice(0, h)]
+            self.ngroups = [cfg.groups, cfg.groups]
+            mode = {"fsp": "uniform", "pfsp": "pfsp", "psro": "weights"}[self.scheme]
+            cap = cfg.pool_size if self.scheme != "psro" else cfg.psro_population + 1
+            self.pool_mode, self.pool_cap = [mode, mode], [cap, cap]
+            if self.scheme == "pfsp" and self.env.reward_bounds is None:
+                raise ConfigError("--algo pfsp", f"{self.env.name} declares no reward_bounds, "
+                                  "which PFSP needs to map returns to win rates")
+        else:
+            self.lat = [slice(0, B), slice(0, B)]
+        self.learning = tuple(i for i in range(2) if self.lat[i] is not None)
+        self.rnad = cfg.algo == "rnad"
+        n_team = {self.lat[i].stop - self.lat[i].start for i in self.learning}
+        if len(n_team) != 1:  # pragma: no cover - every layout above is balanced
+            raise ValueError("learning teams must see equally many environments")
+        self.n_team = self.T * n_team.pop()
+        if self.n_team < cfg.minibatches:
+            raise ConfigError("--set minibatches", f"each team learns from {self.n_team} "
+                              f"samples per iteration, fewer than minibatches = "
+                              f"{cfg.minibatches}")
+        self.mb_size = self.n_team // cfg.minibatches
 
     @property
     def steps_per_iteration(self) -> int:
@@ -119,6 +218,8 @@ class Trainer:
         if cfg.curriculum:
             example = env.sample_initial_state(keys[3])
             buffer = cbuf.init_buffer(example, env.state_vector_dim, cfg.capacity)
+        pools = tuple(zpool.init_pool(actor_params[i], self.pool_cap[i])
+                      if self.pool_mode[i] else None for i in range(2))
         return TrainState(
             actor_params=actor_params,
             critic_params=critic_params,
@@ -132,19 +233,44 @@ class Trainer:
             buffer=buffer,
             key=keys[4],
             iteration=jnp.zeros((), jnp.int32),
+            pools=pools,
+            rnad=zrnad.init(actor_params) if self.rnad else None,
+            extra_steps=jnp.zeros((), jnp.int32),
+            payoff=(jnp.zeros((self.pool_cap[0],) * 2, jnp.float32)
+                    if self.scheme == "psro" and self.frozen is None else None),
         )
 
     # ---- acting ---------------------------------------------------------------------------
-    def act(self, actor_params, key, obs):
-        """Sample actions for all agents: obs (B, num_agents, obs_dim) -> actions, logp."""
-        acts, logps = [], []
-        for i, sl in enumerate(self.env.team_slices):
-            logits = self.actors[i].logits(actor_params[i], obs[:, sl])
-            a = _categorical(jax.random.fold_in(key, i), logits)
-            lp = jnp.take_along_axis(jax.nn.log_softmax(logits), a[..., None], -1)[..., 0]
+    def team_logits(self, i, params, opp_params, obs):
+        """Team ``i``'s logits on ``obs`` (B, num_agents, obs_dim): its latest ``params`` on
+        its latest block, the group-wise pool policies ``opp_params`` (leading axis
+        ``ngroups[i]``) on its pool block."""
+        obs_t = obs[:, self.env.team_slices[i]]
+        actor = self.actors[i]
+        parts = []
+        if self.lat[i] is not None:
+            parts.append((self.lat[i].start, actor.logits(params, obs_t[self.lat[i]])))
+        if self.opp[i] is not None:
+            o = obs_t[self.opp[i]]
+            g = self.ngroups[i]
+            o = o.reshape((g, o.shape[0] // g) + o.shape[1:])
+            lo = jax.vmap(actor.logits)(opp_params, o)
+            parts.append((self.opp[i].start, lo.reshape((-1,) + lo.shape[2:])))
+        parts.sort(key=lambda p: p[0])
+        return parts[0][1] if len(parts) == 1 else jnp.concatenate([p[1] for p in parts])
+
+    def act(self, actor_params, key, obs, opp_params=(None, None)):
+        """Sample actions for all agents: obs (B, num_agents, obs_dim) -> actions, logp, and
+        per team the logits (for R-NaD's transform)."""
+        acts, logps, logits_all = [], [], []
+        for i in range(2):
+            logits = self.team_logits(i, actor_params[i], opp_params[i], obs)
+            a = sample_heads(jax.random.fold_in(key, i), logits, self.dims)
+            lp, _ = logp_heads(logits, a, self.dims)
             acts.append(a)
             logps.append(lp)
-        return jnp.concatenate(acts, axis=1), jnp.concatenate(logps, axis=1)
+            logits_all.append(logits)
+        return jnp.concatenate(acts, axis=1), jnp.concatenate(logps, axis=1), logits_all
 
     def sample_resets(self, key, buffer):
         """One candidate episode start per env: buffer w.p. p_exp, else rho_0."""
@@ -157,16 +283,29 @@ class Trainer:
         use = (jax.random.uniform(k_use, (self.B,)) < self.cfg.p_exp) & (buffer.size > 0)
         return _where_batch(use, from_buf, default), use
 
-    def rollout(self, ts: TrainState, key):
+    def sample_opponents(self, ts: TrainState, key):
+        """Per team with a pool: the slots (ngroups,) its pool block plays this rollout."""
+        idx = []
+        for i in range(2):
+            if self.pool_mode[i] is None:
+                idx.append(None)
+                continue
+            idx.append(zpool.sample(ts.pools[i], jax.random.fold_in(key, i), self.ngroups[i],
+                                    self.pool_mode[i], self.cfg.pfsp_uniform))
+        return idx
+
+    def rollout(self, ts: TrainState, key, opp_idx=(None, None)):
         env = self.env
         vstep = jax.vmap(env.step)
         vglob = jax.vmap(env.global_state)
+        opp_params = tuple(None if opp_idx[i] is None else zpool.gather(ts.pools[i], opp_idx[i])
+                           for i in range(2))
 
         def step(carry, xs):
             env_state, obs, ep_ret, stats = carry
             k, t = xs
             k_act, k_reset, k_env = jax.random.split(k, 3)
-            actions, logp = self.act(ts.actor_params, k_act, obs)
+            actions, logp, logits = self.act(ts.actor_params, k_act, obs, opp_params)
             resets, used = self.sample_resets(k_reset, ts.buffer)
             res = vstep(jax.random.split(k_env, self.B), env_state, actions, resets)
             done = res.terminated | res.truncated
@@ -175,16 +314,23 @@ class Trainer:
             # A start drawn on the last step is drawn again, from the updated buffer, when
             # the next rollout begins (``fresh``); count starts where they are played.
             started = done_f * (t < self.T - 1)
+            info = {k: v for k, v in res.info.items() if not k.startswith("ep/")}
+            ep_info = {k: v for k, v in res.info.items() if k.startswith("ep/")}
             stats = {
-                "ret_sum": stats["ret_sum"] + jnp.sum(ep_ret * done_f[:, None], axis=0),
-                "episodes": stats["episodes"] + jnp.sum(done_f),
+                "ret_env": stats["ret_env"] + ep_ret * done_f[:, None],
+                "eps_env": stats["eps_env"] + done_f,
                 "starts": stats["starts"] + jnp.sum(started),
                 "from_buffer": stats["from_buffer"] + jnp.sum(started * used),
                 "info": jax.tree.map(lambda s, x: s + jnp.mean(x.astype(jnp.float32)),
-                                     stats["info"], res.info),
+                                     stats["info"], info),
+                "ep_info": jax.tree.map(lambda s, x: s + jnp.sum(x.astype(jnp.float32) * done_f),
+                                        stats["ep_info"], ep_info),
             }
             ep_ret = jnp.where(done[:, None], 0.0, ep_ret)
-            tr = Transition(obs, vglob(env_state), actions, logp, res.reward, res.terminated,
+            reward = res.reward
+            if self.rnad:
+                reward = reward + zrnad.reward_terms(self, ts, obs, actions, logits)
+            tr = Transition(obs, vglob(env_state), actions, logp, reward, res.terminated,
                             res.truncated, res.final_global, env_state)
             return (res.state, res.obs, ep_ret, stats), tr
 
@@ -198,9 +344,10 @@ class Trainer:
         env_state = _where_batch(ts.fresh, resets, ts.env_state)
         obs = jnp.where(ts.fresh[:, None, None], jax.vmap(env.observe)(env_state), ts.obs)
         fresh_f = ts.fresh.astype(jnp.float32)
-        stats0 = {"ret_sum": jnp.zeros(2), "episodes": jnp.zeros(()),
+        stats0 = {"ret_env": jnp.zeros((self.B, 2)), "eps_env": jnp.zeros((self.B,)),
                   "starts": jnp.sum(fresh_f), "from_buffer": jnp.sum(fresh_f * used),
-                  "info": jax.tree.map(lambda _: jnp.zeros(()), info_spec)}
+                  "info": {k: jnp.zeros(()) for k in info_spec if not k.startswith("ep/")},
+                  "ep_info": {k: jnp.zeros(()) for k in info_spec if k.startswith("ep/")}}
         carry0 = (env_state, obs, ts.ep_return, stats0)
         (env_state, obs, ep_ret, stats), traj = jax.lax.scan(
             step, carry0, (jax.random.split(key, self.T), jnp.arange(self.T)))
@@ -211,12 +358,11 @@ class Trainer:
     # ---- learning -------------------------------------------------------------------------
     def _actor_loss(self, i, params, obs, actions, old_logp, adv):
         cfg = self.cfg
-        logp_all = jax.nn.log_softmax(self.actors[i].logits(params, obs))
-        logp = jnp.take_along_axis(logp_all, actions[..., None], -1)[..., 0]
+        logp, ent = logp_heads(self.actors[i].logits(params, obs), actions, self.dims)
         ratio = jnp.exp(logp - old_logp)
         adv = adv[:, None]
         surr = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
-        entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1).mean()
+        entropy = ent.mean()
         loss = -surr.mean() - cfg.entropy_coef * entropy
         aux = {"policy_loss": -surr.mean(), "entropy": entropy,
                "approx_kl": jnp.mean(old_logp - logp)}
@@ -236,21 +382,22 @@ class Trainer:
         return vnorm.denormalize(self.critic.values(critic_params, glob))
 
     def _loss(self, params, batch):
-        """Sum of every network's loss on its own minibatch; networks share no parameters,
-        so one gradient of the sum is each network's own gradient."""
+        """Sum of every learning network's loss on its own minibatch; networks share no
+        parameters, so one gradient of the sum is each network's own gradient."""
         actor_params, critic_params = params
         total, aux = 0.0, {}
-        for i, name in enumerate(self.env.team_names):
-            la, a_aux = self._actor_loss(i, actor_params[i], batch["obs"][i],
-                                         batch["actions"][i], batch["logp"][i], batch["adv"][i])
+        for k, i in enumerate(self.learning):
+            name = self.env.team_names[i]
+            la, a_aux = self._actor_loss(i, actor_params[k], batch["obs"][k],
+                                         batch["actions"][k], batch["logp"][k], batch["adv"][k])
             # Members unrolled: m plain matmuls run faster on CPU than one batched matmul.
             lc = jnp.stack([
-                self._critic_loss(jax.tree.map(lambda x, j=j: x[j], critic_params[i]),
-                                  batch["glob"][j], batch["target"][j, :, i],
-                                  batch["old_v"][j, :, i])
+                self._critic_loss(jax.tree.map(lambda x, j=j: x[j], critic_params[k]),
+                                  batch["glob"][k][j], batch["target"][j, :, k],
+                                  batch["old_v"][j, :, k])
                 for j in range(self.m)])
             total = total + la + jnp.sum(lc)
-            aux.update({f"{name}/{k}": v for k, v in a_aux.items()})
+            aux.update({f"{name}/{key}": v for key, v in a_aux.items()})
             aux[f"{name}/value_loss"] = jnp.mean(lc)
         return total, aux
 
@@ -259,73 +406,94 @@ class Trainer:
         own gradient clipping and optimiser state."""
         (ap, cp), (ao, co), (ga, gc) = params, opt_states, grads
         new_ap, new_ao, new_cp, new_co = [], [], [], []
-        for i in range(2):
-            u, o = self.tx.update(ga[i], ao[i], ap[i])
-            new_ap.append(optax.apply_updates(ap[i], u))
+        for k in range(len(self.learning)):
+            u, o = self.tx.update(ga[k], ao[k], ap[k])
+            new_ap.append(optax.apply_updates(ap[k], u))
             new_ao.append(o)
-            u, o = jax.vmap(self.tx.update)(gc[i], co[i], cp[i])
-            new_cp.append(optax.apply_updates(cp[i], u))
+            u, o = jax.vmap(self.tx.update)(gc[k], co[k], cp[k])
+            new_cp.append(optax.apply_updates(cp[k], u))
             new_co.append(o)
         return (tuple(new_ap), tuple(new_cp)), (tuple(new_ao), tuple(new_co))
 
+    def _raw_score(self, i, ts: TrainState, traj: Transition):
+        """|TD| or |GAE| of team ``i``'s first critic on every visited state (T, B)."""
+        cfg = self.cfg
+        cp, vn = ts.critic_params[i], ts.vnorm[i]
+        v0 = vn.denormalize(self.critic.values(cp, traj.glob))[0]
+        nv0 = self._team_values(cp, vn, traj.final_glob)[0]
+        r = traj.reward[..., i]
+        if cfg.score == "td":
+            return cscores.abs_td(td_errors(r, v0, nv0, traj.terminated, cfg.gamma))
+        return cscores.abs_gae(gae(r, v0, nv0, traj.terminated, traj.truncated, cfg.gamma,
+                                   cfg.gae_lambda)[0])
+
     def update(self, ts: TrainState, traj: Transition, key):
         cfg, env = self.cfg, self.env
-        n, m = self.T * self.B, self.m
+        n, m = self.n_team, self.m
         flat = lambda x: x.reshape((n,) + x.shape[2:])  # noqa: E731
-        data = {"obs": [], "actions": [], "logp": [], "adv": [], "target": [], "old_v": []}
-        vnorms, raw_scores, metrics = [], [], {}
-        for i, sl in enumerate(env.team_slices):
+        data = {"obs": [], "actions": [], "logp": [], "adv": [], "target": [], "old_v": [],
+                "glob": []}
+        vnorms, raw_scores, metrics = list(ts.vnorm), [], {}
+        if cfg.curriculum and cfg.score != "variance":
+            raw_scores = [self._raw_score(i, ts, traj) for i in range(2)]
+        for i in self.learning:
+            sl, blk = env.team_slices[i], self.lat[i]
             cp, vn = ts.critic_params[i], ts.vnorm[i]
-            v_out = self.critic.values(cp, traj.glob)  # (m, T, B), normalised
-            v_all = vn.denormalize(v_out)
-            nv_all = self._team_values(cp, vn, traj.final_glob)
-            v, nv = v_all.mean(0), nv_all.mean(0)
-            r = traj.reward[..., i]
-            adv, ret = gae(r, v, nv, traj.terminated, traj.truncated, cfg.gamma, cfg.gae_lambda)
-            if cfg.score == "td":
-                raw_scores.append(cscores.abs_td(
-                    td_errors(r, v_all[0], nv_all[0], traj.terminated, cfg.gamma)))
-            elif cfg.score == "gae":
-                raw_scores.append(cscores.abs_gae(gae(
-                    r, v_all[0], nv_all[0], traj.terminated, traj.truncated, cfg.gamma,
-                    cfg.gae_lambda)[0]))
+            glob, final_glob = traj.glob[:, blk], traj.final_glob[:, blk]
+            v_out = self.critic.values(cp, glob)  # (m, T, b), normalised
+            v = vn.denormalize(v_out).mean(0)
+            nv = self._team_values(cp, vn, final_glob).mean(0)
+            adv, ret = gae(traj.reward[:, blk, i], v, nv, traj.terminated[:, blk],
+                           traj.truncated[:, blk], cfg.gamma, cfg.gae_lambda)
             vn = vn.update(ret)
-            vnorms.append(vn)
-            data["obs"].append(flat(traj.obs[:, :, sl]))
-            data["actions"].append(flat(traj.actions[:, :, sl]))
-            data["logp"].append(flat(traj.logp[:, :, sl]))
+            vnorms[i] = vn
+            data["obs"].append(flat(traj.obs[:, blk, sl]))
+            data["actions"].append(flat(traj.actions[:, blk, sl]))
+            data["logp"].append(flat(traj.logp[:, blk, sl]))
             data["adv"].append(flat((adv - adv.mean()) / (adv.std() + 1e-8)))
             data["target"].append(flat(vn.normalize(ret)))
             data["old_v"].append(v_out.reshape(m, n))
+            data["glob"].append(flat(glob))
             metrics[f"{env.team_names[i]}/value_mean"] = v.mean()
-        target = jnp.stack(data.pop("target"), axis=-1)  # (n, 2)
-        old_v = jnp.stack(data.pop("old_v"), axis=-1)  # (m, n, 2)
-        glob = flat(traj.glob)
+        target = jnp.stack(data.pop("target"), axis=-1)  # (n, L)
+        old_v = jnp.stack(data.pop("old_v"), axis=-1)  # (m, n, L)
+        globs = data.pop("glob")
         n_mb, mb = cfg.minibatches, self.mb_size
 
         def epoch(carry, k):
-            # Permutation 0 feeds the actors, permutation 1 + j critic member j (both teams).
+            # Permutation 0 feeds the actors, permutation 1 + j critic member j (all teams).
             perms = jax.vmap(lambda kk: jax.random.permutation(kk, n)[: n_mb * mb])(
                 jax.random.split(k, m + 1)).reshape(m + 1, n_mb, mb).transpose(1, 0, 2)
 
             def mb_step(carry, idx):
                 params, opt_states = carry
                 ia, ic = idx[0], idx[1:]
-                batch = {k: [x[ia] for x in v] for k, v in data.items()}
-                batch["glob"] = glob[ic]  # (m, mb, global_dim)
-                batch["target"] = target[ic]  # (m, mb, 2)
-                batch["old_v"] = jax.vmap(lambda o, j: o[j])(old_v, ic)  # (m, mb, 2)
+                batch = {key: [x[ia] for x in v] for key, v in data.items()}
+                batch["glob"] = [g[ic] for g in globs]  # per team (m, mb, global_dim)
+                batch["target"] = target[ic]  # (m, mb, L)
+                batch["old_v"] = jax.vmap(lambda o, j: o[j])(old_v, ic)  # (m, mb, L)
                 grads, aux = jax.grad(self._loss, has_aux=True)(params, batch)
                 params, opt_states = self._apply(params, opt_states, grads)
                 return (params, opt_states), aux
 
             return jax.lax.scan(mb_step, carry, perms)
 
-        carry = ((ts.actor_params, ts.critic_params), (ts.actor_opt, ts.critic_opt))
+        pick = lambda t: tuple(t[i] for i in self.learning)  # noqa: E731
+        carry = ((pick(ts.actor_params), pick(ts.critic_params)),
+                 (pick(ts.actor_opt), pick(ts.critic_opt)))
         ((ap, cp), (ao, co)), aux = jax.lax.scan(epoch, carry,
                                                 jax.random.split(key, cfg.epochs))
         metrics.update(jax.tree.map(jnp.mean, aux))
-        ts = ts.replace(actor_params=ap, critic_params=cp, actor_opt=ao, critic_opt=co,
+
+        def put(full, new):
+            out = list(full)
+            for k, i in enumerate(self.learning):
+                out[i] = new[k]
+            return tuple(out)
+
+        ts = ts.replace(actor_params=put(ts.actor_params, ap),
+                        critic_params=put(ts.critic_params, cp),
+                        actor_opt=put(ts.actor_opt, ao), critic_opt=put(ts.critic_opt, co),
                         vnorm=tuple(vnorms))
         return ts, metrics, raw_scores
 
@@ -364,22 +532,62 @@ class Trainer:
                                                                                  vglob(fresh)))
         return ts.replace(buffer=buf), metrics
 
+    # ---- zero-sum schemes -----------------------------------------------------------------
+    def win_rate(self, team: int, returns):
+        """PFSP's win rate of ``team`` from its mean episodic return: the return's position in
+        the team's possible range, ``horizon * reward_bounds`` (0 = worst, 1 = best)."""
+        lo, hi = self.env.reward_bounds
+        span = max((hi - lo) * self.env.horizon, 1e-12)
+        r0 = returns if team == 0 else -returns  # as team 0's return
+        x0 = (r0 - lo * self.env.horizon) / span
+        return jnp.clip(x0 if team == 0 else 1.0 - x0, 0.0, 1.0)
+
+    def scheme_step(self, ts: TrainState, opp_idx, stats):
+        """End of an iteration: PFSP win rates, FSP/PFSP snapshots, R-NaD's schedule."""
+        cfg, metrics = self.cfg, {}
+        pools = list(ts.pools)
+        for i in range(2):
+            if pools[i] is None or self.frozen is not None:
+                continue
+            j, g, blk = 1 - i, self.ngroups[i], self.opp[i]
+            if self.scheme == "pfsp":
+                ret = stats["ret_env"][blk, j].reshape(g, -1).sum(1)
+                eps = stats["eps_env"][blk].reshape(g, -1).sum(1)
+                x = self.win_rate(j, ret / jnp.maximum(eps, 1.0))
+                pools[i] = zpool.update_winrate(pools[i], opp_idx[i], x, cfg.winrate_rate,
+                                                mask=eps > 0)
+            if self.scheme in ("fsp", "pfsp"):
+                do = (ts.iteration + 1) % cfg.snapshot_every == 0
+                pools[i] = zpool.add(pools[i], ts.actor_params[i], do)
+            metrics[f"pool/{self.env.team_names[i]}_size"] = pools[i].size.astype(jnp.float32)
+        ts = ts.replace(pools=tuple(pools))
+        if self.rnad:
+            ts = ts.replace(rnad=zrnad.schedule(ts.rnad, ts.actor_params, ts.iteration,
+                                                cfg.rnad_reg_every))
+        return ts, metrics
+
     # ---- one iteration --------------------------------------------------------------------
     def iterate(self, ts: TrainState):
-        key, k_roll, k_upd, k_buf = jax.random.split(ts.key, 4)
-        (env_state, obs, ep_ret, fresh), traj, stats = self.rollout(ts, k_roll)
+        key, k_roll, k_upd, k_buf, k_opp = jax.random.split(ts.key, 5)
+        opp_idx = self.sample_opponents(ts, k_opp)
+        (env_state, obs, ep_ret, fresh), traj, stats = self.rollout(ts, k_roll, opp_idx)
         ts = ts.replace(env_state=env_state, obs=obs, ep_return=ep_ret, fresh=fresh, key=key)
         ts, metrics, raw_scores = self.update(ts, traj, k_upd)
         if self.cfg.curriculum:
             ts, bmetrics = self.update_buffer(ts, traj, raw_scores, k_buf)
             metrics.update(bmetrics)
-        episodes = stats["episodes"]
         for i, name in enumerate(self.env.team_names):
-            metrics[f"{name}/return_sum"] = stats["ret_sum"][i]
-        metrics["episodes"] = episodes
+            # A team's return is that of its latest policy (all envs when it has none).
+            blk = self.lat[i] if self.lat[i] is not None else slice(0, self.B)
+            metrics[f"{name}/return_sum"] = jnp.sum(stats["ret_env"][blk, i])
+            metrics[f"{name}/episodes"] = jnp.sum(stats["eps_env"][blk])
+        metrics["episodes"] = jnp.sum(stats["eps_env"])
         metrics["from_buffer"] = stats["from_buffer"]
         metrics["starts"] = stats["starts"]
         metrics.update({f"env/{k}": v for k, v in stats["info"].items()})
+        metrics.update(stats["ep_info"])  # sums over finished episodes
+        ts, smetrics = self.scheme_step(ts, opp_idx, stats)
+        metrics.update(smetrics)
         return ts.replace(iteration=ts.iteration + 1), metrics
 
     def iterate_many(self, ts: TrainState, n: int):

@@ -29,11 +29,16 @@ class MLP(nn.Module):
 
 
 class Actor:
-    """Categorical policy shared by the ``n_agents`` agents of one team."""
+    """Categorical policy shared by the ``n_agents`` agents of one team.
 
-    def __init__(self, obs_dim: int, n_agents: int, num_actions: int, hidden: Sequence[int]):
+    ``num_actions`` is an int, or a tuple of head sizes for multi-discrete actions, in which
+    case the logits of all heads come concatenated: (..., n_agents, sum(heads)).
+    """
+
+    def __init__(self, obs_dim: int, n_agents: int, num_actions, hidden: Sequence[int]):
         self.obs_dim, self.n_agents, self.num_actions = obs_dim, n_agents, num_actions
-        self.net = MLP(tuple(hidden), num_actions, out_scale=0.01)
+        out = int(np.sum(num_actions))
+        self.net = MLP(tuple(hidden), out, out_scale=0.01)
         self._ids = jnp.eye(n_agents, dtype=jnp.float32)
 
     def init(self, key):

@@ -1,0 +1,60 @@
+"""R-NaD on the MAPPO learner: PPO on the regularised game's transformed reward.
+
+Regularised Nash Dynamics (Perolat et al. 2022; OpenSpiel's ``algorithms/rnad/rnad.py`` was
+the reference for the equations) replaces the game's reward of team ``i`` by
+
+    r_i - eta * log(pi_i(a_i|s) / pi_reg_i(a_i|s)) + eta * log(pi_j(a_j|s) / pi_reg_j(a_j|s))
+
+where ``j`` is the other team and a team's log-probability is the sum over its agents'.
+The transformed game stays zero-sum. Learning on it converges to the regularised game's
+fixed point; every ``rnad_reg_every`` iterations the regularisation policy is replaced by
+the current policy, and the fixed points of that sequence approach a Nash equilibrium.
+
+As in OpenSpiel, the switch is smoothed: over the first half of each interval the log-ratio
+is taken against ``alpha * pi_reg + (1 - alpha) * pi_prev_reg`` in log space, with ``alpha``
+rising linearly from 0 to 1. Differences from OpenSpiel: PPO with GAE instead of NeuRD with
+v-trace (the learner is shared with every other scheme), and the regularisation policy is
+the current policy rather than a moving-average target network.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def init(actor_params):
+    """Both regularisation policies start as the initial policy."""
+    return {"reg": actor_params, "prev": actor_params}
+
+
+def alpha(iteration, every: int):
+    """The interpolation weight of the newest regularisation policy at ``iteration``."""
+    step = jnp.mod(iteration, every).astype(jnp.float32)
+    return jnp.minimum(1.0, 2.0 * step / every)
+
+
+def reward_terms(trainer, ts, obs, actions, logits):
+    """The reward-transform terms (B, 2) for one step, given the acting ``logits`` per team."""
+    from zacl.learner.mappo import logp_heads
+
+    a = alpha(ts.iteration, trainer.cfg.rnad_reg_every)
+    eta = trainer.cfg.rnad_eta
+    log_ratio = []
+    for i, sl in enumerate(trainer.env.team_slices):
+        act = actions[:, sl]
+        cur, _ = logp_heads(logits[i], act, trainer.dims)
+        reg, _ = logp_heads(trainer.actors[i].logits(ts.rnad["reg"][i], obs[:, sl]), act,
+                            trainer.dims)
+        prev, _ = logp_heads(trainer.actors[i].logits(ts.rnad["prev"][i], obs[:, sl]), act,
+                             trainer.dims)
+        log_ratio.append(jnp.sum(cur - (a * reg + (1.0 - a) * prev), axis=-1))
+    t0 = -eta * log_ratio[0] + eta * log_ratio[1]
+    return jax.lax.stop_gradient(jnp.stack([t0, -t0], axis=-1))
+
+
+def schedule(state, actor_params, iteration, every: int):
+    """After the last iteration of an interval: prev <- reg, reg <- the current policy."""
+    do = (iteration + 1) % every == 0
+    pick = lambda new, old: jax.tree.map(lambda x, y: jnp.where(do, x, y), new, old)  # noqa: E731
+    return {"reg": pick(actor_params, state["reg"]), "prev": pick(state["reg"], state["prev"])}
