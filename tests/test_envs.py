@@ -37,6 +37,20 @@ def _index(tree, *idx):
     return jax.tree.map(lambda x: np.asarray(x)[idx], tree)
 
 
+def _step_at(env, t):
+    """Rollout step ``t``, or the last one for a game whose rollout is shorter."""
+    return min(t, 2 * env.horizon - 1)
+
+
+@functools.cache
+def _single_start(name):
+    """Whether the game has one initial state (a matrix game): no per-key variety to test."""
+    env = _env(name)
+    vecs = [np.asarray(env.state_vector(env.sample_initial_state(jax.random.PRNGKey(k))))
+            for k in range(8)]
+    return all(np.array_equal(v, vecs[0]) for v in vecs)
+
+
 @functools.cache
 def _env(name, **kwargs):
     return make(name, **kwargs)
@@ -196,7 +210,7 @@ def test_rollout_shapes(name):
             assert np.all(np.isfinite(leaf))
     # the batch really holds different environments
     sv0 = traj["state_vector"][:, 0]
-    assert not np.allclose(sv0[0], sv0[1])
+    assert _single_start(name) or not np.allclose(sv0[0], sv0[1])
 
 
 def test_rewards_zero_sum_every_step(name):
@@ -273,9 +287,11 @@ def test_determinism_given_key(name):
     again = jax.device_get(fn(keys))
     _assert_tree_equal(again[2], traj)
     _assert_tree_equal(again[0], s0)
+    env = _env(name)
+    if _single_start(name):
+        return
     other = jax.device_get(fn(jax.random.split(jax.random.PRNGKey(123), BATCH)))
     assert not np.array_equal(other[2]["state_vector"], traj["state_vector"])
-    env = _env(name)
     _assert_tree_equal(
         env.sample_initial_state(jax.random.PRNGKey(5)),
         env.sample_initial_state(jax.random.PRNGKey(5)),
@@ -288,7 +304,7 @@ def test_determinism_given_key(name):
 def test_jit_and_vmap_match_single_eager(name):
     env = _env(name)
     _, _, (_, reset_state, traj, _) = _rollout(name)
-    t = 7
+    t = _step_at(env, 7)
     states = jax.tree.map(jnp.asarray, _index(traj["state"], slice(None), t))
     reset_state = jax.tree.map(jnp.asarray, reset_state)
     keys = jax.random.split(jax.random.PRNGKey(9), BATCH)
@@ -330,17 +346,18 @@ def test_reset_matches_sample_initial_state(name):
 def test_reset_to_state_round_trip(name):
     env = _env(name)
     _, _, (_, _, traj, _) = _rollout(name)
-    state = _index(traj["state"], 3, 11)  # a mid-episode state with velocities
+    t = _step_at(env, 11)
+    state = _index(traj["state"], 3, t)  # a mid-episode state with velocities
     obs, out = env.reset_to_state(state)
     np.testing.assert_array_equal(obs, env.observe(state))
     _assert_tree_equal(out, state)
-    np.testing.assert_array_equal(obs, traj["obs"][3, 11])
+    np.testing.assert_array_equal(obs, traj["obs"][3, t])
 
 
 def test_stepping_restored_state_matches_original(name):
     env = _env(name)
     _, _, (_, _, traj, _) = _rollout(name)
-    original = jax.tree.map(jnp.asarray, _index(traj["state"], 2, 13))
+    original = jax.tree.map(jnp.asarray, _index(traj["state"], 2, _step_at(env, 13)))
     from_arrays = jax.tree.map(lambda x: np.asarray(x), original)
     leaves, treedef = jax.tree.flatten(original)
     from_lists = jax.tree.unflatten(treedef, [np.array(np.asarray(x).tolist()) for x in leaves])
@@ -379,19 +396,15 @@ def test_invalid_states_refused_generic(name):
     state = env.sample_initial_state(jax.random.PRNGKey(0))
     leaves, treedef = jax.tree.flatten(state)
     float_idx = [i for i, x in enumerate(leaves) if jnp.issubdtype(x.dtype, jnp.floating)]
-    assert float_idx
+    for which, value in ((0, np.nan), (-1, np.inf)):  # only games with float state fields
+        if not float_idx:
+            break
+        bad = [np.array(x) for x in leaves]
+        bad[float_idx[0]].reshape(-1)[which] = value
+        with pytest.raises(InvalidStateError, match="NaN" if which == 0 else "inf"):
+            env.reset_to_state(jax.tree.unflatten(treedef, bad))
 
-    bad = [np.array(x) for x in leaves]
-    bad[float_idx[0]].reshape(-1)[0] = np.nan
-    with pytest.raises(InvalidStateError, match="NaN"):
-        env.reset_to_state(jax.tree.unflatten(treedef, bad))
-
-    bad = [np.array(x) for x in leaves]
-    bad[float_idx[0]].reshape(-1)[-1] = np.inf
-    with pytest.raises(InvalidStateError, match="inf"):
-        env.reset_to_state(jax.tree.unflatten(treedef, bad))
-
-    i = float_idx[0]
+    i = float_idx[0] if float_idx else 0
     bad = [np.array(x) for x in leaves]
     bad[i] = np.concatenate([bad[i][None], bad[i][None]])  # an extra leading axis
     with pytest.raises(InvalidStateError, match="shape"):
