@@ -17,7 +17,10 @@ import numpy as np
 
 def _flatten(tree):
     flat, treedef = jax.tree_util.tree_flatten_with_path(tree)
-    return [(jax.tree_util.keystr(p), np.asarray(x)) for p, x in flat], treedef
+    def arr(x):
+        return x if isinstance(x, jax.ShapeDtypeStruct) else np.asarray(x)
+
+    return [(jax.tree_util.keystr(p), arr(x)) for p, x in flat], treedef
 
 
 def save(path: str, tree, meta: dict | None = None) -> None:

@@ -120,6 +120,29 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-eval", action="store_true",
                    help="skip the evaluation against random opponents at the end")
 
+    e = sub.add_parser(
+        "exploit", help="exploitability: train a best response to a frozen team of a run",
+        description="Freeze TEAM of a trained run (its latest policy, or for PSRO its Nash "
+        "meta-strategy mixture), train a fresh best response for the other team with MAPPO "
+        "and no curriculum from the default initial distribution, evaluate it on >= 1000 "
+        "episodes per seed and write DIR/exploit.json (br_return_mean, br_return_std over "
+        "seeds, still_improving, the learning curve). DIR is also a normal run directory.",
+        epilog="example:\n  zacl exploit runs/zacl --team prey --steps 2e6 --out runs/zacl/exploit",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by zacl train")
+    e.add_argument("--team", required=True, help="the team to freeze, e.g. prey")
+    e.add_argument("--steps", type=_steps, default=2_000_000, metavar="N",
+                   help="best-response training env steps per seed (default 2e6)")
+    e.add_argument("--out", required=True, metavar="DIR", help="new directory for the result")
+    e.add_argument("--policy", choices=("auto", "latest", "mixture"), default="auto",
+                   help="what to freeze: latest policy, or the run's mixture (PSRO "
+                   "meta-strategy; FSP/PFSP pool uniform); auto = mixture for psro only")
+    e.add_argument("--episodes", type=_positive_int, default=1000,
+                   help="evaluation episodes per seed (>= 1000, default 1000)")
+    e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a best-response config value (as zacl train --set)")
+    e.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
+
     b = sub.add_parser("bench", help="measure env and training throughput on this machine",
                        description="Raw env steps/s (random actions) at several batch sizes, "
                        "training env steps/s (compile time apart) for mappo and zacl with the "
@@ -197,6 +220,24 @@ def _train(args) -> int:
     return 0
 
 
+def _exploit(args) -> int:
+    from zacl.evaluation.exploit import exploit, format_result
+    from zacl.train import RunDirError
+
+    prog = "zacl exploit"
+    try:
+        result = exploit(args.run_dir, args.team, args.steps, args.out, policy=args.policy,
+                         episodes=args.episodes, overrides=args.set,
+                         progress=not args.no_progress)
+    except (ConfigError, RunDirError) as e:
+        return _fail(prog, str(e).replace("--resume: ", "RUN_DIR: "))
+    except KeyboardInterrupt:
+        return 130
+    print(format_result(result))
+    print(f"written: {args.out}/exploit.json")
+    return 0
+
+
 def _checkpoint_iteration(run) -> int:
     import numpy as np
 
@@ -208,6 +249,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "train":
         return _train(args)
+    if args.command == "exploit":
+        return _exploit(args)
     if args.command == "bench":
         from zacl.bench import main as bench_main
 

@@ -120,7 +120,8 @@ class Run:
     def config_record(self) -> dict:
         return {"zacl_version": __version__, "config": dataclasses.asdict(self.cfg),
                 "seeds": self.seeds, "total_steps": self.total_steps,
-                "steps_per_iteration": self.trainer.steps_per_iteration}
+                "steps_per_iteration": self.trainer.steps_per_iteration,
+                "frozen": list(self.frozen) if self.frozen is not None else None}
 
 
 def check_new_run_dir(out: str) -> None:
@@ -138,7 +139,14 @@ def load_run(out: str, total_steps: int | None = None) -> Run:
     with open(cpath) as f:
         rec = json.load(f)
     cfg = TrainConfig.from_dict(rec["config"])
-    return Run(cfg, rec["seeds"], total_steps or rec["total_steps"], out)
+    frozen = tuple(rec["frozen"]) if rec.get("frozen") else None
+    return Run(cfg, rec["seeds"], total_steps or rec["total_steps"], out, frozen=frozen)
+
+
+def load_state(run: Run):
+    """The checkpointed (vmapped) training state of ``run`` and its meta dict."""
+    ts, meta = checkpoint.load(run.path(CKPT_FILE), jax.eval_shape(run.init_state))
+    return jax.tree.map(jnp.asarray, ts), meta
 
 
 def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
