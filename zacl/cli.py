@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 
 from zacl.config import ALGOS, CURRICULA, ConfigError, TrainConfig, apply_overrides, validate
@@ -143,6 +144,49 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a best-response config value (as zacl train --set)")
     e.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
 
+    tb = sub.add_parser(
+        "table1", help="the paper's Table 1: train every method, measure the prey's "
+        "exploitability", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Train ZACL, self-play, FSP, PFSP, R-NaD, PSRO and PSRO-3x on "
+        "predator-prey (seeds vmapped), freeze each prey, train a MAPPO best response and "
+        "write DIR/table1.md, DIR/table1.json, DIR/table1.png (and DIR/curves.png). "
+        "Running the same command again resumes where it stopped.",
+        epilog="examples:\n  zacl table1 --out runs/table1                 # 1M steps x 2 "
+        "seeds per method\n  zacl table1 --paper-budget --out runs/table1-15M  # 15M steps x "
+        "3 seeds, BR 15M")
+    tb.add_argument("--steps", type=_steps, default=None, metavar="N",
+                    help="training env steps per method and seed (default 1e6; PSRO-3x gets 3N)")
+    tb.add_argument("--br-steps", type=_steps, default=None, metavar="N",
+                    help="best-response env steps (default: the training steps)")
+    tb.add_argument("--seeds", type=_positive_int, default=None, metavar="S",
+                    help="seeds per method, vmapped (default 2; 3 with --paper-budget)")
+    tb.add_argument("--paper-budget", action="store_true",
+                    help="the paper's budget: 15M steps, 3 seeds, 15M best-response steps")
+    tb.add_argument("--methods", default=None, metavar="LIST",
+                    help="comma-separated subset of: zacl,selfplay,fsp,pfsp,rnad,psro,psro3x")
+    tb.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    tb.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for every method's training (as zacl train --set)")
+    tb.add_argument("--no-progress", action="store_true", help="do not show progress bars")
+
+    pl = sub.add_parser("plot", help="learning curves of one or more runs",
+                        description="Draw team returns, exploitability (exploit.json files in "
+                        "or under the run directories), buffer statistics and hide-and-seek "
+                        "phases against env steps, mean and spread over seeds.")
+    pl.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    pl.add_argument("--out", required=True, metavar="FILE.png")
+    pl.add_argument("--labels", default=None, help="comma-separated legend labels")
+
+    rd = sub.add_parser("render", help="render an episode of a trained run as a GIF",
+                        description="Play one episode from the default initial distribution "
+                        "with the run's trained policies (both teams) and write a GIF.")
+    rd.add_argument("run_dir", metavar="RUN_DIR")
+    rd.add_argument("--out", required=True, metavar="FILE.gif")
+    rd.add_argument("--seed-index", type=int, default=0, help="which trained seed (default 0)")
+    rd.add_argument("--episode-seed", type=int, default=0, help="PRNG seed of the episode")
+    rd.add_argument("--greedy", action="store_true", help="most likely actions, not sampled")
+    rd.add_argument("--fps", type=float, default=10.0)
+
     b = sub.add_parser("bench", help="measure env and training throughput on this machine",
                        description="Raw env steps/s (random actions) at several batch sizes, "
                        "training env steps/s (compile time apart) for mappo and zacl with the "
@@ -238,6 +282,92 @@ def _exploit(args) -> int:
     return 0
 
 
+def _table1(args) -> int:
+    from zacl.experiments.table1 import DEFAULT_STEPS, METHODS, PAPER_STEPS, format_table, table1
+    from zacl.train import RunDirError
+
+    prog = "zacl table1"
+    steps = args.steps or (PAPER_STEPS if args.paper_budget else DEFAULT_STEPS)
+    seeds = args.seeds or (3 if args.paper_budget else 2)
+    methods = None
+    if args.methods:
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        known = [m[0] for m in METHODS]
+        bad = [m for m in methods if m not in known]
+        if bad:
+            return _fail(prog, f"--methods: unknown {', '.join(bad)} (known: {', '.join(known)})")
+    try:
+        cfg = apply_overrides(TrainConfig(), args.set)
+        validate(cfg)
+        if os.path.exists(args.out) and not os.path.isdir(args.out):
+            raise RunDirError(f"--out: {args.out} exists and is not a directory")
+        table1(args.out, steps=steps, seeds=seeds, br_steps=args.br_steps, methods=methods,
+               overrides=args.set, progress=not args.no_progress)
+    except (ConfigError, RunDirError) as e:
+        return _fail(prog, str(e))
+    except KeyboardInterrupt:
+        print(f"interrupted; run the same command again to resume in {args.out}")
+        return 130
+    print(format_table(args.out))
+    print(f"written: {args.out}/table1.md, table1.json, table1.png, curves.png")
+    return 0
+
+
+def _plot(args) -> int:
+    from zacl.viz.plots import plot_runs
+
+    prog = "zacl plot"
+    for d in args.run_dirs:
+        if not os.path.isfile(os.path.join(d, "metrics.jsonl")):
+            return _fail(prog, f"RUN_DIR: {d} is not a zacl run directory (no metrics.jsonl)")
+    labels = args.labels.split(",") if args.labels else None
+    if labels is not None and len(labels) != len(args.run_dirs):
+        return _fail(prog, f"--labels: {len(labels)} labels for {len(args.run_dirs)} runs")
+    try:
+        plot_runs(args.run_dirs, args.out, labels=labels)
+    except (ValueError, ImportError) as e:
+        return _fail(prog, str(e))
+    print(f"written: {args.out}")
+    return 0
+
+
+def _render(args) -> int:
+    import jax
+
+    from zacl.evaluation.play import play_episode
+    from zacl.train import RunDirError, load_run, load_state
+
+    prog = "zacl render"
+    try:
+        run = load_run(args.run_dir)
+    except RunDirError as e:
+        return _fail(prog, str(e).replace("--resume: ", "RUN_DIR: "))
+    if not 0 <= args.seed_index < run.seeds:
+        return _fail(prog, f"--seed-index: the run has {run.seeds} seed(s), got "
+                     f"{args.seed_index}")
+    try:
+        from zacl.viz.render import frames_for, save_gif
+    except ImportError as e:
+        return _fail(prog, str(e))
+    try:
+        ts, _ = load_state(run)
+    except RunDirError as e:
+        return _fail(prog, str(e))
+    params = jax.tree.map(lambda x: x[args.seed_index], ts.actor_params)
+    states, rewards, _ = play_episode(run.trainer, params, jax.random.PRNGKey(args.episode_seed),
+                                      greedy=args.greedy)
+    try:
+        frames = frames_for(run.env, states, rewards)
+        save_gif(frames, args.out, fps=args.fps)
+    except (ValueError, ImportError) as e:
+        return _fail(prog, str(e))
+    total = rewards.sum(axis=0)
+    names = run.env.team_names
+    print(f"written: {args.out} ({len(frames)} frames; episode return {names[0]} "
+          f"{float(total[0]):.1f}, {names[1]} {float(total[1]):.1f})")
+    return 0
+
+
 def _checkpoint_iteration(run) -> int:
     import numpy as np
 
@@ -249,6 +379,12 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "train":
         return _train(args)
+    if args.command == "table1":
+        return _table1(args)
+    if args.command == "plot":
+        return _plot(args)
+    if args.command == "render":
+        return _render(args)
     if args.command == "exploit":
         return _exploit(args)
     if args.command == "bench":

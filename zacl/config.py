@@ -35,9 +35,12 @@ class TrainConfig:
     max_grad_norm: float = 20.0
     value_coef: float = 1.0
     entropy_coef: float = 0.01
+    entropy_final: float = 0.0  # annealing target (with entropy_anneal_iters > 0)
+    entropy_anneal_iters: int = 0  # 0 = constant entropy_coef
     clip_eps: float = 0.2
     value_clip_eps: float = 0.2
     huber_delta: float = 10.0
+    adv_norm: bool = True  # normalise advantages per team and batch
     epochs: int = 4
     minibatches: int = 2
     hidden: tuple = (64, 64)
@@ -55,6 +58,7 @@ class TrainConfig:
     # zero-sum schemes (SPEC 3)
     groups: int = 5  # opponent groups per learning team (fsp, pfsp, psro, exploit)
     pool_size: int = 20  # snapshots kept per team (fsp, pfsp)
+    pool_kind: str = "ring"  # ring (most recent) | reservoir (uniform over the history)
     snapshot_every: int = 10  # iterations between snapshots (fsp, pfsp)
     pfsp_uniform: float = 0.1  # uniform share of PFSP's opponent distribution
     winrate_rate: float = 0.1  # EMA rate of PFSP's win-rate estimates
@@ -92,9 +96,12 @@ KEY_HELP = {
     "max_grad_norm": "global-norm gradient clipping, per network",
     "value_coef": "value loss coefficient",
     "entropy_coef": "entropy bonus coefficient",
+    "entropy_final": "entropy coefficient reached by linear annealing",
+    "entropy_anneal_iters": "iterations to anneal entropy_coef to entropy_final (0 = off)",
     "clip_eps": "PPO ratio clipping",
     "value_clip_eps": "value clipping (normalised value space)",
     "huber_delta": "Huber loss delta of the value loss",
+    "adv_norm": "normalise advantages per batch (off keeps their scale, e.g. matrix games)",
     "epochs": "PPO epochs per iteration",
     "minibatches": "minibatches per epoch (>= 2 so critics see different splits)",
     "hidden": "MLP hidden sizes, e.g. 64,64",
@@ -110,6 +117,7 @@ KEY_HELP = {
     "score_floor": "added to every score when sampling from the buffer",
     "groups": "opponent groups per learning team (fsp, pfsp, psro, exploit)",
     "pool_size": "past snapshots kept per team (fsp, pfsp)",
+    "pool_kind": "fsp/pfsp pool: ring (the latest pool_size) | reservoir (uniform history)",
     "snapshot_every": "iterations between pool snapshots (fsp, pfsp)",
     "pfsp_uniform": "uniform share mixed into PFSP's (1-x)^2 opponent weights",
     "winrate_rate": "EMA rate of PFSP's per-opponent win-rate estimates",
@@ -230,11 +238,15 @@ def validate(cfg: TrainConfig) -> None:
                  "score_floor"):
         if getattr(cfg, name) <= 0:
             raise ConfigError(f"--set {name}", f"must be > 0, got {getattr(cfg, name)}")
+    if cfg.pool_kind not in ("ring", "reservoir"):
+        raise ConfigError("--set pool_kind", f"must be ring or reservoir, got {cfg.pool_kind!r}")
     if not 0.0 <= cfg.pfsp_uniform <= 1.0:
         raise ConfigError("--set pfsp_uniform", f"must lie in [0, 1], got {cfg.pfsp_uniform}")
     if not 0.0 < cfg.winrate_rate <= 1.0:
         raise ConfigError("--set winrate_rate", f"must lie in (0, 1], got {cfg.winrate_rate}")
-    for name in ("value_coef", "entropy_coef", "rnad_eta"):
+    if cfg.entropy_anneal_iters < 0:
+        raise ConfigError("--set entropy_anneal_iters", "must be >= 0 (0 = no annealing)")
+    for name in ("value_coef", "entropy_coef", "entropy_final", "rnad_eta"):
         if getattr(cfg, name) < 0:
             raise ConfigError(f"--set {name}", f"must be >= 0, got {getattr(cfg, name)}")
     r = cfg.resolved()

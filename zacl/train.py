@@ -145,7 +145,11 @@ def load_run(out: str, total_steps: int | None = None) -> Run:
 
 def load_state(run: Run):
     """The checkpointed (vmapped) training state of ``run`` and its meta dict."""
-    ts, meta = checkpoint.load(run.path(CKPT_FILE), jax.eval_shape(run.init_state))
+    try:
+        ts, meta = checkpoint.load(run.path(CKPT_FILE), jax.eval_shape(run.init_state))
+    except (OSError, ValueError, KeyError) as e:
+        raise RunDirError(f"RUN_DIR: cannot read {run.path(CKPT_FILE)} ({e}); was it written "
+                          "by another zacl version?") from None
     return jax.tree.map(jnp.asarray, ts), meta
 
 

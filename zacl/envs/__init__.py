@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from zacl.envs.base import InvalidStateError, StepResult, TeamEnv
+from zacl.envs.games import register_games
 from zacl.envs.predator_prey import PredatorPrey, make_paper, make_sacl
 
 _REGISTRY: dict[str, Callable[..., TeamEnv]] = {}
@@ -37,6 +38,7 @@ def registered() -> list[str]:
 
 register("predator-prey", make_paper)
 register("predator-prey-sacl", make_sacl)
+register_games(register)  # rps, biased-rps, grid-pursuit
 
 __all__ = ["InvalidStateError", "PredatorPrey", "StepResult", "TeamEnv", "make", "register",
            "registered"]

@@ -106,3 +106,49 @@ def make_matchup(trainer, episodes: int):
         return jax.vmap(one)(jax.random.split(key, episodes), params0, params1)
 
     return jax.jit(play)
+
+
+def play_episode(trainer, actor_params, key, greedy: bool = False):
+    """One episode of ``trainer``'s two actors from the default initial distribution.
+
+    Returns ``(states, rewards, infos)``: the states with a leading axis of horizon + 1
+    (the start, then the state after every step; held once the episode has ended), team
+    rewards (horizon, 2) (zero after the end) and the per-step info dicts (horizon,).
+    ``greedy`` takes each head's most likely action instead of sampling.
+    """
+    from zacl.learner.mappo import sample_heads
+
+    env = trainer.env
+
+    def act(k, obs):
+        acts = []
+        for i, sl in enumerate(env.team_slices):
+            logits = trainer.actors[i].logits(actor_params[i], obs[sl])
+            if greedy:
+                parts = ([logits] if len(trainer.dims) == 1 else
+                         jnp.split(logits, np.cumsum(trainer.dims)[:-1], axis=-1))
+                a = [jnp.argmax(p, axis=-1) for p in parts]
+                acts.append(a[0] if len(a) == 1 else jnp.stack(a, axis=-1))
+            else:
+                acts.append(sample_heads(jax.random.fold_in(k, i), logits, trainer.dims))
+        return jnp.concatenate(acts, axis=0)
+
+    def step(carry, k):
+        state, alive = carry
+        ka, ke = jax.random.split(k)
+        nxt, r, term, trunc, info = env.step_env(ke, state, act(ka, env.observe(state)))
+        nxt = jax.tree.map(lambda a, b: jnp.where(alive, a, b), nxt, state)
+        r = r * alive
+        alive = alive & ~(term | trunc)
+        return (nxt, alive), (nxt, r, info)
+
+    @jax.jit
+    def run(key):
+        k0, key = jax.random.split(key)
+        s0 = env.sample_initial_state(k0)
+        _, (states, rewards, infos) = jax.lax.scan(step, (s0, jnp.ones((), bool)),
+                                                   jax.random.split(key, env.horizon))
+        states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), s0, states)
+        return states, rewards, infos
+
+    return run(key)

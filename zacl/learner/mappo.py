@@ -356,14 +356,23 @@ class Trainer:
         return (env_state, obs, ep_ret, fresh), traj, stats
 
     # ---- learning -------------------------------------------------------------------------
-    def _actor_loss(self, i, params, obs, actions, old_logp, adv):
+    def entropy_coef(self, iteration):
+        """The entropy coefficient at ``iteration``: constant, or annealed linearly from
+        ``entropy_coef`` to ``entropy_final`` over ``entropy_anneal_iters`` iterations."""
+        cfg = self.cfg
+        if cfg.entropy_anneal_iters <= 0:
+            return jnp.float32(cfg.entropy_coef)
+        frac = jnp.minimum(iteration.astype(jnp.float32) / cfg.entropy_anneal_iters, 1.0)
+        return cfg.entropy_coef + frac * (cfg.entropy_final - cfg.entropy_coef)
+
+    def _actor_loss(self, i, params, obs, actions, old_logp, adv, ent_coef):
         cfg = self.cfg
         logp, ent = logp_heads(self.actors[i].logits(params, obs), actions, self.dims)
         ratio = jnp.exp(logp - old_logp)
         adv = adv[:, None]
         surr = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
         entropy = ent.mean()
-        loss = -surr.mean() - cfg.entropy_coef * entropy
+        loss = -surr.mean() - ent_coef * entropy
         aux = {"policy_loss": -surr.mean(), "entropy": entropy,
                "approx_kl": jnp.mean(old_logp - logp)}
         return loss, aux
@@ -389,7 +398,8 @@ class Trainer:
         for k, i in enumerate(self.learning):
             name = self.env.team_names[i]
             la, a_aux = self._actor_loss(i, actor_params[k], batch["obs"][k],
-                                         batch["actions"][k], batch["logp"][k], batch["adv"][k])
+                                         batch["actions"][k], batch["logp"][k], batch["adv"][k],
+                                         batch["ent_coef"])
             # Members unrolled: m plain matmuls run faster on CPU than one batched matmul.
             lc = jnp.stack([
                 self._critic_loss(jax.tree.map(lambda x, j=j: x[j], critic_params[k]),
@@ -450,7 +460,9 @@ class Trainer:
             data["obs"].append(flat(traj.obs[:, blk, sl]))
             data["actions"].append(flat(traj.actions[:, blk, sl]))
             data["logp"].append(flat(traj.logp[:, blk, sl]))
-            data["adv"].append(flat((adv - adv.mean()) / (adv.std() + 1e-8)))
+            if cfg.adv_norm:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            data["adv"].append(flat(adv))
             data["target"].append(flat(vn.normalize(ret)))
             data["old_v"].append(v_out.reshape(m, n))
             data["glob"].append(flat(glob))
@@ -458,6 +470,8 @@ class Trainer:
         target = jnp.stack(data.pop("target"), axis=-1)  # (n, L)
         old_v = jnp.stack(data.pop("old_v"), axis=-1)  # (m, n, L)
         globs = data.pop("glob")
+        ent_coef = self.entropy_coef(ts.iteration)
+        metrics["entropy_coef"] = ent_coef
         n_mb, mb = cfg.minibatches, self.mb_size
 
         def epoch(carry, k):
@@ -472,6 +486,7 @@ class Trainer:
                 batch["glob"] = [g[ic] for g in globs]  # per team (m, mb, global_dim)
                 batch["target"] = target[ic]  # (m, mb, L)
                 batch["old_v"] = jax.vmap(lambda o, j: o[j])(old_v, ic)  # (m, mb, L)
+                batch["ent_coef"] = ent_coef
                 grads, aux = jax.grad(self._loss, has_aux=True)(params, batch)
                 params, opt_states = self._apply(params, opt_states, grads)
                 return (params, opt_states), aux
@@ -558,7 +573,9 @@ class Trainer:
                                                 mask=eps > 0)
             if self.scheme in ("fsp", "pfsp"):
                 do = (ts.iteration + 1) % cfg.snapshot_every == 0
-                pools[i] = zpool.add(pools[i], ts.actor_params[i], do)
+                key = (None if cfg.pool_kind == "ring" else
+                       jax.random.fold_in(jax.random.fold_in(ts.key, 7), i))
+                pools[i] = zpool.add(pools[i], ts.actor_params[i], do, key)
             metrics[f"pool/{self.env.team_names[i]}_size"] = pools[i].size.astype(jnp.float32)
         ts = ts.replace(pools=tuple(pools))
         if self.rnad:

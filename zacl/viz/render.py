@@ -247,3 +247,19 @@ def save_mp4(frames, path: str, fps: float = 10) -> str:
     frames = _check_frames(frames)
     imageio.mimwrite(path, frames, fps=fps)
     return path
+
+
+def frames_for(env, states, rewards=None) -> list[np.ndarray]:
+    """Frames of ``states`` (leading time axis) with the renderer that fits ``env``."""
+    from zacl.envs.predator_prey import PredatorPrey
+
+    if isinstance(env, PredatorPrey):
+        return render_predator_prey(env, states, returns=rewards)
+    try:
+        from zacl.envs.hide_and_seek import HideAndSeek
+        from zacl.envs.hide_and_seek.render import render_frames
+    except ImportError:
+        HideAndSeek = None  # noqa: N806
+    if HideAndSeek is not None and isinstance(env, HideAndSeek):
+        return render_frames(env, states)
+    raise ValueError(f"no renderer for {env.name!r} (predator-prey and hide-and-seek have one)")

@@ -8,7 +8,8 @@ holds up to ``capacity`` actor parameter sets of one team, stacked on a leading 
   frozen mixture an exploitability run plays against); unused by FSP and PFSP;
 - ``winrate`` (P,): the learner's estimated win rate ``x`` against each slot, an
   exponential moving average of its normalised episodic return (PFSP);
-- ``next``: the slot the next snapshot overwrites (a ring: the oldest goes first).
+- ``next``: the slot the next snapshot overwrites (a ring: the oldest goes first), or for
+  a reservoir the number of policies offered so far (see :func:`add`).
 
 Sampling modes (static strings):
 
@@ -67,16 +68,33 @@ def from_stack(params, weights) -> OpponentPool:
                         winrate=jnp.full((p,), 0.5, jnp.float32), next=jnp.zeros((), jnp.int32))
 
 
-def add(pool: OpponentPool, params, do=True) -> OpponentPool:
-    """Write ``params`` into the ring slot ``pool.next`` (when ``do``; traced is fine)."""
-    slot = pool.next
+def add(pool: OpponentPool, params, do=True, key=None) -> OpponentPool:
+    """Store ``params`` (when ``do``; traced is fine).
+
+    Without ``key`` the pool is a ring: the snapshot overwrites slot ``next``, the oldest.
+    With ``key`` it is a reservoir (Vitter's algorithm R): ``next`` counts the policies
+    offered so far, and once the pool is full a new one replaces a uniformly drawn slot
+    with probability ``capacity / offered``, so the pool stays a uniform sample of the whole
+    history (the average policy of fictitious play), not of its recent past.
+    """
+    cap = pool.capacity
+    if key is None:
+        slot, write = pool.next, jnp.asarray(do)
+        nxt = jnp.where(do, (slot + 1) % cap, slot)
+    else:
+        n = pool.next  # offered so far (the initial policy counts)
+        j = jax.random.randint(key, (), 0, jnp.maximum(n + 1, 1))
+        slot = jnp.where(n < cap, n, j)
+        write = jnp.asarray(do) & ((n < cap) | (j < cap))
+        slot = jnp.clip(slot, 0, cap - 1)
+        nxt = jnp.where(do, n + 1, n)
     new_params = jax.tree.map(
-        lambda s, x: s.at[slot].set(jnp.where(do, x, s[slot])), pool.params, params)
+        lambda s, x: s.at[slot].set(jnp.where(write, x, s[slot])), pool.params, params)
     return pool.replace(
         params=new_params,
-        valid=pool.valid.at[slot].set(pool.valid[slot] | do),
-        winrate=pool.winrate.at[slot].set(jnp.where(do, 0.5, pool.winrate[slot])),
-        next=jnp.where(do, (slot + 1) % pool.capacity, slot).astype(jnp.int32),
+        valid=pool.valid.at[slot].set(pool.valid[slot] | write),
+        winrate=pool.winrate.at[slot].set(jnp.where(write, 0.5, pool.winrate[slot])),
+        next=nxt.astype(jnp.int32),
     )
 
 

@@ -4,9 +4,9 @@ Each team's population lives in its opponent pool (:mod:`zacl.zerosum.pool`): sl
 the initial (random) policy, slots ``1..N`` the ``N = psro_population`` policies PSRO
 trains. The budget is split into ``N`` generations of equal length. In generation ``k`` each
 team's latest policy is trained, on its half of the environments, as a best response to the
-other team's meta-strategy (generation 1: to the initial policy); the best response is warm
-started from the previous one. At the end of a generation (:func:`end_generation`, on the
-host between jitted calls):
+other team's meta-strategy (generation 1: to the initial policy); each best response starts
+from a fresh actor (the critics carry over). At the end of a generation
+(:func:`end_generation`, on the host between jitted calls):
 
 1. both latest policies are stored in slot ``k`` of their pools;
 2. the new payoff entries (slot ``k`` against slots ``1..k`` and back, ``2k - 1`` pairs) are
@@ -76,8 +76,14 @@ class PayoffEstimator:
         self.fn = jax.jit(jax.vmap(one_seed, in_axes=(0, 0, None, None)))
 
         def add_latest(ts):
+            # Store both best responses, then restart the actors from scratch: a best
+            # response that converged to a deterministic policy cannot move away from it
+            # under a softmax policy gradient, so warm starting would freeze the population.
             pools = tuple(zpool.add(ts.pools[i], ts.actor_params[i]) for i in range(2))
-            return ts.replace(pools=pools)
+            key, k_new = jax.random.split(ts.key)
+            fresh = trainer.init(k_new)
+            return ts.replace(pools=pools, key=key, actor_params=fresh.actor_params,
+                              actor_opt=fresh.actor_opt)
 
         self.add = jax.jit(jax.vmap(add_latest))
 

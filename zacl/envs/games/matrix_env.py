@@ -78,6 +78,7 @@ class MatrixGameEnv(TeamEnv):
         self.name = name or game.name
         self.num_actions = int(a.shape[0])
         self._payoff = a.astype(np.float32)
+        self.reward_bounds = (float(a.min()), float(a.max()))
 
     def sample_initial_state(self, key):
         del key  # one initial state

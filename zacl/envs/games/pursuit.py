@@ -81,6 +81,7 @@ class GridPursuit(TeamEnv):
         self.height, self.width = height, width
         self.num_predators, self.num_prey = num_predators, num_prey
         self.catch_reward = float(catch_reward)
+        self.reward_bounds = (0.0, self.catch_reward * num_prey)
         self.num_cells = height * width
         self.team_sizes = (num_predators, num_prey)
         self.horizon = horizon

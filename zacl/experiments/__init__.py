@@ -1,0 +1,1 @@
+"""Experiments the library ships: the paper's Table 1 (:mod:`zacl.experiments.table1`)."""
