@@ -219,14 +219,17 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
             team0.append(run.teams[0])
     for team in team0:
         panels.append(lambda ax, team=team: _draw_returns(ax, runs, colors, team))
-    curriculum = [r for r in runs
-                  if r.curriculum or r.series("buffer_mean_score")[0].size]
-    if curriculum:
-        panels.append(lambda ax: _draw_scores(ax, runs, colors))
-        panels.append(lambda ax: _draw_buffer_size(ax, runs, colors))
-        if any(r.series("from_buffer_frac")[0].size for r in runs):
+    # A run without a config says nothing about its curriculum: judge it by its buffer.
+    cur_runs = [r for r in runs if r.curriculum or (
+        not r.config and np.any(r.series("buffer_size")[1] > 0))]
+    if cur_runs:
+        cur_colors = [colors[runs.index(r)] for r in cur_runs]
+        panels.append(lambda ax: _draw_scores(ax, cur_runs, cur_colors))
+        panels.append(lambda ax: _draw_buffer_size(ax, cur_runs, cur_colors))
+        if any(r.series("from_buffer_frac")[0].size for r in cur_runs):
             panels.append(lambda ax: _draw_series(
-                ax, runs, colors, "from_buffer_frac", "fraction of episodes started from buffer",
+                ax, cur_runs, cur_colors, "from_buffer_frac",
+                "fraction of episodes started from buffer",
                 title="curriculum: episodes started from the buffer"))
     if exploits:
         panels.append(lambda ax: _draw_exploit(ax, exploits))
