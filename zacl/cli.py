@@ -229,7 +229,7 @@ def _train(args) -> int:
             if args.env not in envs.registered():
                 return _fail(prog, f"ENV: unknown env {args.env!r} (registered: "
                              f"{', '.join(envs.registered())})")
-            cfg = TrainConfig(env=args.env, algo=args.algo or "zacl")
+            cfg = TrainConfig.for_env(args.env, args.algo or "zacl")
             cfg = apply_overrides(cfg, args.set)
             if args.curriculum is not None:
                 cfg = dataclasses.replace(cfg, curriculum=args.curriculum == "zacl")

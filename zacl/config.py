@@ -78,6 +78,22 @@ class TrainConfig:
         return dataclasses.replace(self, ensemble=ens, curriculum=cur)
 
     @classmethod
+    def for_env(cls, env: str, algo: str = "zacl", **kwargs) -> TrainConfig:
+        """The defaults for ``env``: these fields, updated with the env's
+        ``config_defaults`` (e.g. hide-and-seek's paper Table 3; a key ``"algo:NAME"``
+        holds further defaults for that algo only), then ``kwargs``."""
+        from zacl.envs import make
+
+        defaults = dict(getattr(make(env, **kwargs.get("env_kwargs", {})), "config_defaults",
+                                {}) or {})
+        per_algo = {k: defaults.pop(k) for k in list(defaults) if k.startswith("algo:")}
+        defaults.update(per_algo.get(f"algo:{algo}", {}))  # e.g. "algo:psro": {...}
+        if "hidden" in defaults:
+            defaults["hidden"] = tuple(defaults["hidden"])
+        defaults.update(kwargs)
+        return cls(env=env, algo=algo, **defaults)
+
+    @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
         d = dict(d)
         if "hidden" in d:

@@ -73,6 +73,9 @@ class TeamEnv(abc.ABC):
     #: least and greatest team-0 reward of one step, or None if unbounded or unknown; PFSP
     #: maps episodic returns to win rates with it
     reward_bounds: tuple[float, float] | None = None
+    #: training-config defaults for this game (``TrainConfig`` field -> value), applied
+    #: before the user's ``--set`` overrides; e.g. hide-and-seek's paper Table 3
+    config_defaults: dict = {}
 
     # ---- to implement -------------------------------------------------------------------
     @abc.abstractmethod

@@ -71,7 +71,7 @@ def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 2, br_steps: int |
     rows = []
     for key, label, algo, mult, paper, paper_std in chosen:
         t0 = time.perf_counter()
-        cfg = apply_overrides(TrainConfig(env=env, algo=algo), overrides or [])
+        cfg = apply_overrides(TrainConfig.for_env(env, algo), overrides or [])
         validate(cfg)
         run_dir = os.path.join(out, key)
         log(f"{label}: training {algo} for {steps * mult:,} env steps x {seeds} seed(s)")

@@ -58,6 +58,20 @@ class MatrixGameEnv(TeamEnv):
     obs_dim = 2
     global_dim = 2
     state_vector_dim = 1
+    #: What one-step games need (the known-answer tests converge with it): many games per
+    #: iteration, raw advantages (normalising a one-step batch erases the payoff signal
+    #: once a policy is nearly pure), an entropy bonus annealed from 0.5 to 0.02 so
+    #: policies stay mixed while they track a moving opponent, FSP's pool a reservoir of
+    #: every snapshot (the fictitious-play average), R-NaD with eta 0.5, PSRO with 6
+    #: best responses (a 3x3 game needs up to 3 per team plus misses) that are nearly pure
+    #: (entropy 0.01, not annealed: a soft best response biases the meta-game).
+    config_defaults = {
+        "num_envs": 1000, "hidden": (32, 32), "adv_norm": False, "entropy_coef": 0.5,
+        "entropy_final": 0.02, "entropy_anneal_iters": 3000, "pool_kind": "reservoir",
+        "pool_size": 1000, "snapshot_every": 3, "rnad_eta": 0.5, "psro_population": 6,
+        "algo:psro": {"entropy_coef": 0.01, "entropy_anneal_iters": 0},
+        "algo:mappo": {"entropy_coef": 0.01, "entropy_anneal_iters": 0},  # best responses
+    }
 
     def __init__(self, game: MatrixGame, name: str | None = None,
                  pad_rectangular: bool = False):
