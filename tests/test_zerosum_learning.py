@@ -35,7 +35,7 @@ def _policies(run, ts):
         if pool is not None:
             params = jax.tree.map(lambda x: x[0], pool.params)
             probs = np.asarray(jax.vmap(
-                lambda p, a=actor: jax.nn.softmax(a.logits(p, obs[sl]))[0])(params))
+                lambda p, a=actor, o=obs[sl]: jax.nn.softmax(a.logits(p, o))[0])(params))
             w = np.asarray(pool.weights[0] if run.trainer.scheme == "psro"
                            else pool.valid[0], np.float64)
             out[("mixture", i)] = (w / w.sum()) @ probs
