@@ -42,3 +42,8 @@ register_games(register)  # rps, biased-rps, grid-pursuit
 
 __all__ = ["InvalidStateError", "PredatorPrey", "StepResult", "TeamEnv", "make", "register",
            "registered"]
+
+from zacl.envs.hide_and_seek import make_hide_and_seek, make_ramp_use  # noqa: E402
+
+register("hide-and-seek", make_hide_and_seek)
+register("hide-and-seek-ramp-use", make_ramp_use)

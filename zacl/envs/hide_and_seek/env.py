@@ -1,0 +1,946 @@
+"""The hide-and-seek quadrant game (Baker et al. 2020) as a pure-JAX 2.5D simulation.
+
+Team 0 are the hiders, team 1 the seekers (agents ``0 .. num_hiders-1`` are hiders). Objects
+are held in one list, the boxes first (``0 .. num_boxes-1``), then the ramps. See
+``docs/hide_and_seek.md`` for the game, every simplification and the calibrations.
+
+Actions (``action_dims = (11, 11, 11, 2, 2)``, int32 of shape ``(num_agents, 5)``): x force,
+y force (world frame), torque, each in 11 bins where bin 5 is zero and bins 0 / 10 are full
+negative / positive; grab (hold 1 to keep holding); lock (1 locks what is in reach, 0 next to
+an object your team locked unlocks it, as Baker's ``all_lock_team_specific``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes
+from zacl.envs.hide_and_seek import physics as ph
+from zacl.envs.hide_and_seek import vision as vi
+
+F32 = jnp.float32
+AGENT_FEATURES = ("x", "y", "vx", "vy", "cos", "sin", "angvel", "z", "is_hider", "is_seeker",
+                  "holding")
+OBJECT_FEATURES = ("x", "y", "vx", "vy", "cos", "sin", "angvel", "locked_by_hider",
+                   "locked_by_seeker", "locked_by_my_team", "held", "is_ramp")
+GLOBAL_FEATURES = ("door_x", "door_y", "door_on_vertical_wall", "time", "in_prep",
+                   "prep_left")
+PREP_STATS = ("box_max_move_prep", "ramp_max_move_prep", "box_locks_prep", "ramp_locks_prep",
+              "door_sealed_prep", "ramp_locked_by_hiders_prep", "ramp_in_room_prep")
+
+
+@struct.dataclass
+class HNSStats:
+    """Per-episode statistics accumulated in the state (reset by ``episode_start``)."""
+
+    obj_start: jax.Array  # (num_objects, 2) object positions at the episode start
+    prep: jax.Array  # (7,) PREP_STATS, running during preparation, frozen at its end
+    in_room_sum: jax.Array  # () sum over steps of the fraction of hiders in the room
+    seeker_max_z: jax.Array  # () highest seeker height this episode
+    seen_from_height: jax.Array  # () 1 once a seeker above 0.4 m saw a hider
+    seen_any: jax.Array  # () 1 once a hider was seen after preparation
+    seen_steps: jax.Array  # () number of steps after preparation with a hider seen
+
+
+@struct.dataclass
+class HNSState:
+    agent_pos: jax.Array  # (na, 2) metres
+    agent_vel: jax.Array  # (na, 2) m/s
+    agent_angle: jax.Array  # (na,) facing, radians
+    agent_angvel: jax.Array  # (na,) rad/s
+    agent_z: jax.Array  # (na,) height of the bottom of the agent's sphere
+    agent_vz: jax.Array  # (na,) vertical velocity (0 while standing)
+    held: jax.Array  # (na,) int32: index of the held object, -1 for none
+    grab_offset: jax.Array  # (na, 2) held object's centre in the agent's frame
+    grab_angle: jax.Array  # (na,) held object's angle minus the agent's angle
+    obj_pos: jax.Array  # (no, 2) boxes first, then ramps
+    obj_vel: jax.Array  # (no, 2)
+    obj_angle: jax.Array  # (no,) a ramp rises along its local +x axis
+    obj_angvel: jax.Array  # (no,)
+    lock_team: jax.Array  # (no,) int32: -1 unlocked, else the team that locked it
+    door_pos: jax.Array  # (2,) door centre, on one inner wall
+    t: jax.Array  # () int32 steps taken in this episode
+    stats: HNSStats
+
+
+@dataclass(frozen=True)
+class HideAndSeekConfig:
+    num_hiders: int = 2
+    num_seekers: int = 1
+    num_boxes: int = 1
+    num_ramps: int = 1
+    horizon: int = 80
+    prep_fraction: float = 0.4
+    door: bool = True
+    door_width: float = 0.7
+    dt: float = 0.075  # one env step (the original's 15 substeps of 0.005 s)
+    n_substeps: int = 3
+    unroll_substeps: bool = False  # unrolled: faster steps, much slower compilation
+    agent_radius: float = 0.15
+    agent_mass: float = 1.0
+    # Full force on one axis reaches this terminal speed (HNS.md point 6, MuJoCo replica).
+    max_speed: float = 7.9
+    speed_tau: float = 0.2  # velocity time constant (s) of the linear drag
+    max_turn_rate: float = 8.0  # terminal angular speed at full torque (rad/s)
+    turn_tau: float = 0.2
+    box_size: float = 0.5
+    box_mass: float = 2.0
+    ramp_mass: float = 2.0
+    ramp_height: float = 0.5
+    wall_height: float = 0.5
+    gravity: float = 50.0  # the original's gravity (0, 0, -50)
+    floor_decel: float = 10.0  # box_floor_friction 0.2 x gravity 50, m/s^2
+    floor_ang_decel: float = 10.0  # rad/s^2
+    grab_radius: float = 0.25  # the original's lock_grab_radius
+    lock_radius: float = 0.25
+    vision_angle: float = 135.0  # degrees, full cone
+    climb_tol: float = 0.1  # step height an agent walks up without a slope
+    box_surfing: bool = False
+    hider_frozen: bool = False  # Ramp-Use: the hiders' actions are ignored
+    hider_spawn: str = "uniform"  # "uniform" (the quadrant config) or "room"
+    ramp_spawn: str = "uniform"  # "uniform" or "outside" the room
+    reward_mode: str = "hide_and_seek"  # or "success": seeker +1 only while seeing
+    reward_scale: float = 1.0
+    resolve_passes: int = 8
+
+
+def _typed_kwargs(kwargs: dict) -> dict:
+    fields = {f.name: f for f in dataclasses.fields(HideAndSeekConfig)}
+    out = {}
+    for key, value in kwargs.items():
+        if key not in fields:
+            raise ValueError(f"unknown hide-and-seek parameter {key!r} "
+                             f"(known: {', '.join(fields)})")
+        want = type(fields[key].default)
+        if want is bool:
+            ok = isinstance(value, bool | np.bool_)
+        elif want is int:
+            ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
+            if isinstance(value, float) and value.is_integer():
+                value, ok = int(value), True
+        elif want is float:
+            ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+            value = float(value) if ok else value
+        else:
+            ok = isinstance(value, want)
+        if not ok:
+            raise ValueError(f"hide-and-seek parameter {key} must be {want.__name__}, "
+                             f"got {value!r}")
+        out[key] = value
+    return out
+
+
+def _rot(cs, sn, x, y):
+    return cs * x - sn * y, sn * x + cs * y
+
+
+def _max0(x):
+    return jnp.max(x) if x.shape[0] else jnp.zeros((), F32)
+
+
+def _sum0(x):
+    return jnp.sum(x).astype(F32) if x.shape[0] else jnp.zeros((), F32)
+
+
+def _any0(x):
+    return jnp.any(x) if x.shape[0] else jnp.zeros((), bool)
+
+
+class HideAndSeek(TeamEnv):
+    """Hide-and-seek quadrant game; team 0 = hiders, team 1 = seekers."""
+
+    team_names = ("hider", "seeker")
+    num_actions = 11  # the largest head; the learner uses ``action_dims``
+
+    def __init__(self, name: str = "hide-and-seek", **kwargs):
+        cfg = HideAndSeekConfig(**_typed_kwargs(kwargs))
+        if cfg.num_hiders < 1 or cfg.num_seekers < 1:
+            raise ValueError("hide-and-seek needs >= 1 hider and >= 1 seeker")
+        if cfg.num_boxes < 0 or cfg.num_ramps < 0:
+            raise ValueError("num_boxes and num_ramps must be >= 0")
+        if cfg.horizon < 1 or not 0.0 <= cfg.prep_fraction < 1.0:
+            raise ValueError("horizon must be >= 1 and prep_fraction in [0, 1)")
+        if cfg.n_substeps < 1 or cfg.dt <= 0:
+            raise ValueError("n_substeps must be >= 1 and dt > 0")
+        if cfg.hider_spawn not in ("uniform", "room"):
+            raise ValueError(f"hider_spawn must be 'uniform' or 'room', got {cfg.hider_spawn!r}")
+        if cfg.ramp_spawn not in ("uniform", "outside"):
+            raise ValueError(f"ramp_spawn must be 'uniform' or 'outside', got {cfg.ramp_spawn!r}")
+        if cfg.reward_mode not in ("hide_and_seek", "success"):
+            raise ValueError(f"reward_mode must be 'hide_and_seek' or 'success', "
+                             f"got {cfg.reward_mode!r}")
+        if cfg.door and not 2 * cfg.agent_radius < cfg.door_width < 2.0:
+            raise ValueError("door_width must exceed an agent's diameter and be < 2 m")
+        self.name = name
+        self.cfg = cfg
+        nh, ns, nb, nr = cfg.num_hiders, cfg.num_seekers, cfg.num_boxes, cfg.num_ramps
+        self.team_sizes = (nh, ns)
+        na, no = nh + ns, nb + nr
+        self.num_objects = no
+        self.horizon = cfg.horizon
+        self.prep_steps = int(round(cfg.prep_fraction * cfg.horizon))
+        self.dt_sub = cfg.dt / cfg.n_substeps
+        self.half_gap = 0.5 * cfg.door_width if cfg.door else 0.0
+        self.half = 0.5 * cfg.box_size
+        self._team = np.array([0] * nh + [1] * ns, np.int32)
+        self._is_seeker = self._team == 1
+        self._is_ramp = np.array([False] * nb + [True] * nr)
+        self._obj_mass = np.array([cfg.box_mass] * nb + [cfg.ramp_mass] * nr, np.float32)
+        self._cos_half = math.cos(math.radians(cfg.vision_angle / 2))
+        self.nf, self.ng, self.nhf = len(AGENT_FEATURES), len(OBJECT_FEATURES), len(
+            GLOBAL_FEATURES)
+        layout = [("self", 1, self.nf)]
+        if na > 1:
+            layout.append(("agents", na - 1, self.nf))
+        if nb:
+            layout.append(("boxes", nb, self.ng))
+        if nr:
+            layout.append(("ramps", nr, self.ng))
+        layout.append(("globals", 1, self.nhf))
+        #: per-entity blocks of each agent's observation, in order: (name, count, features)
+        self.entity_layout = tuple(layout)
+        self.obs_dim = sum(c * f for _, c, f in layout)
+        self.global_dim = na * self.nf + no * self.ng + self.nhf
+        self.state_vector_dim = 2 * (na + no + 1)
+        order = [[i] + [j for j in range(na) if j != i] for i in range(na)]
+        self._obs_order = np.array(order, np.int32)
+
+    # ---- protocol attributes ------------------------------------------------------------
+    @property
+    def action_dims(self) -> tuple[int, ...]:
+        return (11, 11, 11, 2, 2)
+
+    # ---- building states ----------------------------------------------------------------
+    def _blank(self, agent_pos, agent_angle, obj_pos, obj_angle, door_pos):
+        na, no = self.num_agents, self.num_objects
+        z = jnp.zeros((na,), F32)
+        zo = jnp.zeros((no,), F32)
+        state = HNSState(
+            agent_pos=jnp.asarray(agent_pos, F32).reshape(na, 2),
+            agent_vel=jnp.zeros((na, 2), F32),
+            agent_angle=jnp.asarray(agent_angle, F32).reshape(na),
+            agent_angvel=z, agent_z=z, agent_vz=z,
+            held=jnp.full((na,), -1, jnp.int32),
+            grab_offset=jnp.zeros((na, 2), F32),
+            grab_angle=z,
+            obj_pos=jnp.asarray(obj_pos, F32).reshape(no, 2),
+            obj_vel=jnp.zeros((no, 2), F32),
+            obj_angle=jnp.asarray(obj_angle, F32).reshape(no),
+            obj_angvel=zo,
+            lock_team=jnp.full((no,), -1, jnp.int32),
+            door_pos=jnp.asarray(door_pos, F32).reshape(2),
+            t=jnp.zeros((), jnp.int32),
+            stats=self._empty_stats(jnp.asarray(obj_pos, F32).reshape(no, 2)),
+        )
+        return state
+
+    def _empty_stats(self, obj_pos):
+        z = jnp.zeros((), F32)
+        return HNSStats(obj_start=obj_pos, prep=jnp.zeros((len(PREP_STATS),), F32),
+                        in_room_sum=z, seeker_max_z=z, seen_from_height=z, seen_any=z,
+                        seen_steps=z)
+
+    def episode_start(self, state):
+        """Reset the clock and the per-episode statistics (physics state is kept)."""
+        return state.replace(t=jnp.zeros_like(state.t), stats=self._empty_stats(state.obj_pos))
+
+    def _uniform_box(self, key, shape, lo, hi):
+        u = jax.random.uniform(key, shape + (2,))
+        lo, hi = jnp.asarray(lo, F32), jnp.asarray(hi, F32)
+        return lo + u * (hi - lo)
+
+    def _outside_room(self, key, n, margin):
+        """Uniform in one of the three quadrants outside the room (the original's rule)."""
+        kq, kp = jax.random.split(key)
+        q = jax.random.randint(kq, (n,), 0, 3)
+        m = margin
+        w0, w1 = ph.WALL_C - ph.WALL_HW, ph.WALL_C + ph.WALL_HW
+        lo = np.array([[ph.LO + m, ph.LO + m], [ph.LO + m, w1 + m], [w1 + m, w1 + m]], np.float32)
+        hi = np.array([[w0 - m, w0 - m], [w0 - m, ph.HI - m], [ph.HI - m, ph.HI - m]], np.float32)
+        u = jax.random.uniform(kp, (n, 2))
+        lo_q, hi_q = jnp.asarray(lo)[q], jnp.asarray(hi)[q]
+        return lo_q + u * (hi_q - lo_q)
+
+    def _room_uniform(self, key, n, margin):
+        return self._uniform_box(key, (n,), (ph.ROOM_X0 + margin, ph.LO + margin),
+                                 (ph.HI - margin, ph.ROOM_Y1 - margin))
+
+    def _sample_door(self, key):
+        kw, ku = jax.random.split(key)
+        (vlo, vhi), (hlo, hhi) = ph.door_ranges(max(self.half_gap, 0.35))
+        u = jax.random.uniform(ku)
+        on_v = jax.random.bernoulli(kw)
+        return jnp.where(on_v, jnp.stack([ph.WALL_C, vlo + u * (vhi - vlo)]),
+                         jnp.stack([hlo + u * (hhi - hlo), ph.WALL_C])).astype(F32)
+
+    def sample_initial_state(self, key):
+        cfg = self.cfg
+        nh, ns, nb, nr = cfg.num_hiders, cfg.num_seekers, cfg.num_boxes, cfg.num_ramps
+        r = cfg.agent_radius
+        ks = jax.random.split(key, 8)
+        if cfg.hider_spawn == "room":
+            hiders = self._room_uniform(ks[0], nh, r)
+        else:
+            hiders = self._uniform_box(ks[0], (nh,), (ph.LO + r,) * 2, (ph.HI - r,) * 2)
+        seekers = self._outside_room(ks[1], ns, r)
+        boxes = self._room_uniform(ks[2], nb, self.half)
+        rm = self.half * math.sqrt(2.0)
+        if cfg.ramp_spawn == "outside":
+            ramps = self._outside_room(ks[3], nr, rm)
+        else:
+            ramps = self._uniform_box(ks[3], (nr,), (ph.LO + rm,) * 2, (ph.HI - rm,) * 2)
+        agent_angle = jax.random.uniform(ks[4], (nh + ns,), minval=-math.pi, maxval=math.pi)
+        ramp_angle = jax.random.uniform(ks[5], (nr,), minval=-math.pi, maxval=math.pi)
+        obj_angle = jnp.concatenate([jnp.zeros((nb,), F32), ramp_angle])
+        door = self._sample_door(ks[6])
+        agents = jnp.concatenate([hiders, seekers])
+        objs = jnp.concatenate([boxes, ramps])
+        return self.place(agents, agent_angle, objs, obj_angle, door)
+
+    def easy_initial_state(self, key):
+        """Ramp-Use easy-task prior: the ramp's high end against a room wall (outside the
+        room), the seeker about 0.6 m behind its low end, the hiders inside the room."""
+        cfg = self.cfg
+        nh, ns, nb = cfg.num_hiders, cfg.num_seekers, cfg.num_boxes
+        if cfg.num_ramps < 1:
+            raise ValueError("easy_initial_state needs a ramp")
+        ks = jax.random.split(key, 8)
+        r = cfg.agent_radius
+        on_v = jax.random.bernoulli(ks[0])
+        h = self.half
+        gap = 0.01
+        # against the vertical wall (ramp left of it, rising towards +x) or the horizontal
+        # wall (ramp above it, rising towards -y)
+        along_v = jax.random.uniform(ks[1], minval=ph.LO + 0.6, maxval=ph.ROOM_Y1 - 0.6)
+        along_h = jax.random.uniform(ks[1], minval=ph.ROOM_X0 + 0.6, maxval=ph.HI - 0.6)
+        w0, w1 = ph.WALL_C - ph.WALL_HW, ph.WALL_C + ph.WALL_HW
+        ramp_v = jnp.stack([w0 - h - gap, along_v])
+        ramp_h = jnp.stack([along_h, w1 + h + gap])
+        ramp = jnp.where(on_v, ramp_v, ramp_h)
+        ramp_ang = jnp.where(on_v, 0.0, -math.pi / 2)
+        back = jnp.where(on_v, jnp.array([-1.0, 0.0]), jnp.array([0.0, 1.0]))
+        along = jnp.where(on_v, jnp.array([0.0, 1.0]), jnp.array([1.0, 0.0]))
+        dist = 0.6 + jax.random.uniform(ks[2], minval=-0.1, maxval=0.1)
+        seeker0 = ramp + back * (h + dist)
+        jitter = jax.random.uniform(ks[3], (ns, 1), minval=-0.2, maxval=0.2)
+        seekers = seeker0[None] + jitter * along[None]
+        hiders = self._room_uniform(ks[4], nh, r + 0.2)
+        boxes = self._room_uniform(ks[5], nb, self.half)
+        others = self._outside_room(ks[6], cfg.num_ramps - 1, h * math.sqrt(2.0))
+        objs = jnp.concatenate([boxes, ramp[None], others])
+        obj_angle = jnp.concatenate([jnp.zeros((nb,), F32), jnp.reshape(ramp_ang, (1,)),
+                                     jnp.zeros((cfg.num_ramps - 1,), F32)]).astype(F32)
+        face = jnp.where(on_v, 0.0, -math.pi / 2)
+        agent_angle = jnp.full((nh + ns,), face, F32)
+        door = self._sample_door(ks[7])
+        return self.place(jnp.concatenate([hiders, seekers]), agent_angle, objs, obj_angle,
+                          door)
+
+    def place(self, agent_pos, agent_angle, obj_pos, obj_angle, door_pos, passes=None):
+        """Build a start state from a placement: overlaps are pushed apart by projection
+        passes and seekers are kept outside the room. Jittable; the result is a valid
+        episode start (zero velocities, nothing held or locked, t = 0)."""
+        passes = self.cfg.resolve_passes if passes is None else passes
+        state = self._blank(agent_pos, agent_angle, obj_pos, obj_angle, door_pos)
+        if self.cfg.door:
+            (vlo, vhi), (hlo, hhi) = ph.door_ranges(self.half_gap)
+            d = state.door_pos
+            on_v = ph.door_on_vertical(d)
+            d = jnp.where(on_v, jnp.stack([jnp.asarray(ph.WALL_C, F32), jnp.clip(d[1], vlo, vhi)]),
+                          jnp.stack([jnp.clip(d[0], hlo, hhi), jnp.asarray(ph.WALL_C, F32)]))
+            state = state.replace(door_pos=d.astype(F32))
+        walls = ph.wall_pieces(state.door_pos, self.half_gap)
+        pos, opos, oang = state.agent_pos, state.obj_pos, state.obj_angle
+        z = state.agent_z
+        no_held = jnp.zeros((self.num_agents, self.num_objects), bool)
+        locked = jnp.zeros((self.num_objects,), bool)
+        def one_pass(_, c):
+            pos, opos, oang = c
+            pos = self._seekers_outside(pos)
+            return self._contacts(pos, pos, z, opos, oang, walls, no_held, locked,
+                                  jnp.zeros_like(pos))
+
+        pos, opos, oang = jax.lax.fori_loop(0, passes, one_pass, (pos, opos, oang))
+        pos = self._seekers_outside(pos)
+        state = state.replace(agent_pos=pos, obj_pos=opos, obj_angle=oang)
+        return self.episode_start(state)
+
+    def _seekers_outside(self, pos):
+        r = self.cfg.agent_radius
+        x, y = pos[:, 0], pos[:, 1]
+        inside = ph.in_room(x + r, y - r) & jnp.asarray(self._is_seeker)
+        xo = ph.WALL_C - ph.WALL_HW - r - 1e-3
+        yo = ph.WALL_C + ph.WALL_HW + r + 1e-3
+        to_left = (x - xo) < (yo - y)
+        x = jnp.where(inside & to_left, xo, x)
+        y = jnp.where(inside & ~to_left, yo, y)
+        return jnp.stack([x, y], axis=-1)
+
+    # ---- validation -----------------------------------------------------------------------
+    def check_state(self, state):
+        check_state_shapes(self, state)
+        cfg = self.cfg
+        r, eps = cfg.agent_radius, 1e-4
+        pos = np.asarray(state.agent_pos)
+        if np.any(pos < ph.LO + r - eps) or np.any(pos > ph.HI - r + eps):
+            raise InvalidStateError(f"{self.name}: an agent lies outside the arena "
+                                    f"[{ph.LO + r}, {ph.HI - r}]^2")
+        opos = np.asarray(state.obj_pos)
+        if np.any(opos < ph.LO) or np.any(opos > ph.HI):
+            raise InvalidStateError(f"{self.name}: an object lies outside the arena")
+        z = np.asarray(state.agent_z)
+        if np.any(z < -eps) or np.any(z > cfg.wall_height + 0.5):
+            raise InvalidStateError(f"{self.name}: agent heights must lie in [0, "
+                                    f"{cfg.wall_height + 0.5}]")
+        lock = np.asarray(state.lock_team)
+        if np.any((lock < -1) | (lock > 1)):
+            raise InvalidStateError(f"{self.name}: lock_team must be -1, 0 or 1")
+        held = np.asarray(state.held)
+        if np.any((held < -1) | (held >= self.num_objects)):
+            raise InvalidStateError(f"{self.name}: held must be -1 or an object index")
+        hv = held[held >= 0]
+        if len(np.unique(hv)) != len(hv):
+            raise InvalidStateError(f"{self.name}: two agents hold the same object")
+        if len(hv) and np.any(lock[hv] >= 0):
+            raise InvalidStateError(f"{self.name}: a held object is locked")
+        if cfg.door:
+            d = np.asarray(state.door_pos)
+            (vlo, vhi), (hlo, hhi) = ph.door_ranges(self.half_gap)
+            on_v = abs(d[0] - ph.WALL_C) < eps and vlo - eps <= d[1] <= vhi + eps
+            on_h = abs(d[1] - ph.WALL_C) < eps and hlo - eps <= d[0] <= hhi + eps
+            if not (on_v or on_h):
+                raise InvalidStateError(f"{self.name}: door_pos {d} is not on an inner wall")
+        t = int(state.t)
+        if not 0 <= t < self.horizon:
+            raise InvalidStateError(f"{self.name}: t={t} outside [0, {self.horizon})")
+
+    # ---- contacts -------------------------------------------------------------------------
+    def _contacts(self, pos, p0, z, opos, oang, walls, held_oh, locked, dpos):
+        """One projection pass over every contact; returns new agent and object poses.
+
+        ``p0`` are the agent positions before this substep's move (which side of a wall an
+        agent came from), ``dpos`` the move itself (how far up a ramp it walked).
+        """
+        cfg = self.cfg
+        na, no = self.num_agents, self.num_objects
+        r, h = cfg.agent_radius, self.half
+        px, py = [pos[i, 0] for i in range(na)], [pos[i, 1] for i in range(na)]
+        ox, oy = [opos[k, 0] for k in range(no)], [opos[k, 1] for k in range(no)]
+        ocs = [jnp.cos(oang[k]) for k in range(no)]
+        osn = [jnp.sin(oang[k]) for k in range(no)]
+        m_a = cfg.agent_mass
+        holder_mass = [jnp.sum(held_oh[:, k]) * m_a for k in range(no)]
+        carried = [jnp.sum(held_oh[i] * self._obj_mass) for i in range(na)]
+        w_a = [1.0 / (m_a + carried[i]) for i in range(na)]
+        w_o = [jnp.where(locked[k], 0.0, 1.0 / (float(self._obj_mass[k]) + holder_mass[k]))
+               for k in range(no)]
+        o_pred = [(ox[k], oy[k]) for k in range(no)]
+        # 1. object - object
+        for k in range(no):
+            for l in range(k + 1, no):
+                ov, nx, ny = ph.obb_obb(ox[k], oy[k], ocs[k], osn[k], h, h,
+                                        ox[l], oy[l], ocs[l], osn[l], h, h)
+                ws = w_o[k] + w_o[l]
+                c = jnp.where((ov > 0) & (ws > 0), ov / jnp.maximum(ws, 1e-9), 0.0)
+                ox[k], oy[k] = ox[k] - c * w_o[k] * nx, oy[k] - c * w_o[k] * ny
+                ox[l], oy[l] = ox[l] + c * w_o[l] * nx, oy[l] + c * w_o[l] * ny
+        px, py, ox, oy = _barrier(px, py, ox, oy)
+        # 2. agent - object (height gated: an agent above the obstacle's top passes over it)
+        for i in range(na):
+            for k in range(no):
+                pen, nx, ny, qx = ph.disc_obb(px[i], py[i], r, ox[k], oy[k], ocs[k], osn[k], h)
+                if self._is_ramp[k]:
+                    top = cfg.ramp_height * (qx + h) / (2 * h)
+                    up = jnp.maximum(dpos[i, 0] * ocs[k] + dpos[i, 1] * osn[k], 0.0)
+                    climb = cfg.climb_tol + up * cfg.ramp_height / (2 * h)
+                    blocked = z[i] + climb < top
+                else:
+                    blocked = z[i] < cfg.box_size - cfg.climb_tol
+                act = blocked & (pen > 0) & ~held_oh[i, k]
+                ws = w_a[i] + w_o[k]
+                c = jnp.where(act, pen / ws, 0.0)
+                px[i], py[i] = px[i] + c * w_a[i] * nx, py[i] + c * w_a[i] * ny
+                ox[k], oy[k] = ox[k] - c * w_o[k] * nx, oy[k] - c * w_o[k] * ny
+        px, py, ox, oy = _barrier(px, py, ox, oy)
+        # 3. agent - agent (only at overlapping heights)
+        for i in range(na):
+            for j in range(i + 1, na):
+                dx, dy = px[j] - px[i], py[j] - py[i]
+                d = jnp.sqrt(dx * dx + dy * dy + 1e-12)
+                pen = 2 * r - d
+                act = (pen > 0) & (jnp.abs(z[i] - z[j]) < 2 * r)
+                ws = w_a[i] + w_a[j]
+                c = jnp.where(act, pen / (ws * d), 0.0)
+                px[i], py[i] = px[i] - c * w_a[i] * dx, py[i] - c * w_a[i] * dy
+                px[j], py[j] = px[j] + c * w_a[j] * dx, py[j] + c * w_a[j] * dy
+        px, py, ox, oy = _barrier(px, py, ox, oy)
+        # 4. objects against the inner walls and the outer boundary
+        xlo, xhi, ylo, yhi = walls
+        for k in range(no):
+            for w in range(4):
+                wcx, wcy = 0.5 * (xlo[w] + xhi[w]), 0.5 * (ylo[w] + yhi[w])
+                whx, why = 0.5 * (xhi[w] - xlo[w]), 0.5 * (yhi[w] - ylo[w])
+                ov, nx, ny = ph.obb_obb(ox[k], oy[k], ocs[k], osn[k], h, h,
+                                        wcx, wcy, 1.0, 0.0, whx, why)
+                c = jnp.where((ov > 0) & (w_o[k] > 0), ov, 0.0)
+                ox[k], oy[k] = ox[k] - c * nx, oy[k] - c * ny
+                ox, oy = _barrier(ox, oy)
+            ex, _ = ph.obb_extent(ocs[k], osn[k], h)
+            ox[k] = jnp.clip(ox[k], ph.LO + ex, ph.HI - ex)
+            oy[k] = jnp.clip(oy[k], ph.LO + ex, ph.HI - ex)
+        px, py, ox, oy = _barrier(px, py, ox, oy)
+        # 5. a held object's correction moves its holder (kinematic attachment)
+        for i in range(na):
+            for k in range(no):
+                hk = held_oh[i, k]
+                px[i] = px[i] + jnp.where(hk, ox[k] - o_pred[k][0], 0.0)
+                py[i] = py[i] + jnp.where(hk, oy[k] - o_pred[k][1], 0.0)
+        px, py, ox, oy = _barrier(px, py, ox, oy)
+        # 6. agents against the inner walls (side memory) and the outer boundary
+        wall_active = [z[i] < cfg.wall_height - cfg.climb_tol for i in range(na)]
+        for i in range(na):
+            for w in range(4):
+                if w < 2:  # vertical pieces: along y, across x
+                    py[i], px[i] = ph.disc_wall(py[i], px[i], p0[i, 0], ylo[w], yhi[w], r,
+                                                wall_active[i])
+                else:
+                    px[i], py[i] = ph.disc_wall(px[i], py[i], p0[i, 1], xlo[w], xhi[w], r,
+                                                wall_active[i])
+            px[i] = jnp.clip(px[i], ph.LO + r, ph.HI - r)
+            py[i] = jnp.clip(py[i], ph.LO + r, ph.HI - r)
+        pos = jnp.stack([jnp.stack(px), jnp.stack(py)], axis=-1)
+        if no:
+            opos = jnp.stack([jnp.stack(ox), jnp.stack(oy)], axis=-1)
+        return pos, opos, oang
+
+    def _attach(self, pos, ang, held_oh, offset, gangle, opos, oang):
+        """Poses of held objects from their holders' poses."""
+        cs, sn = jnp.cos(ang), jnp.sin(ang)
+        ax, ay = _rot(cs, sn, offset[:, 0], offset[:, 1])
+        att = jnp.stack([pos[:, 0] + ax, pos[:, 1] + ay], axis=-1)  # (na, 2)
+        hf = held_oh.astype(F32)
+        any_h = jnp.any(held_oh, axis=0)
+        opos_h = jnp.sum(hf[:, :, None] * att[:, None, :], axis=0)
+        oang_h = jnp.sum(hf * (ang + gangle)[:, None], axis=0)
+        opos = jnp.where(any_h[:, None], opos_h, opos)
+        oang = jnp.where(any_h, oang_h, oang)
+        return opos, oang
+
+    # ---- support heights ------------------------------------------------------------------
+    def _support(self, pos, z, dpos, opos, oang, walls):
+        cfg = self.cfg
+        h = self.half
+        sup = jnp.zeros_like(z)
+        x, y = pos[:, 0], pos[:, 1]
+        for k in range(self.num_objects):
+            cs, sn = jnp.cos(oang[k]), jnp.sin(oang[k])
+            inside, lx = ph.point_in_obb(x, y, opos[k, 0], opos[k, 1], cs, sn, h)
+            if self._is_ramp[k]:
+                top = cfg.ramp_height * (lx + h) / (2 * h)
+                up = jnp.maximum(dpos[:, 0] * cs + dpos[:, 1] * sn, 0.0)
+                ok = inside & (top <= z + cfg.climb_tol + up * cfg.ramp_height / (2 * h))
+                sup = jnp.maximum(sup, jnp.where(ok, top, 0.0))
+            else:
+                ok = inside & (z >= cfg.box_size - cfg.climb_tol)
+                sup = jnp.maximum(sup, jnp.where(ok, cfg.box_size, 0.0))
+        xlo, xhi, ylo, yhi = walls
+        for w in range(4):
+            inside = (x >= xlo[w]) & (x <= xhi[w]) & (y >= ylo[w]) & (y <= yhi[w])
+            ok = inside & (z >= cfg.wall_height - cfg.climb_tol)
+            sup = jnp.maximum(sup, jnp.where(ok, cfg.wall_height, 0.0))
+        return sup
+
+    # ---- vision ---------------------------------------------------------------------------
+    def _blocked(self, ax, ay, az, bx, by, bz, opos, oang, walls, skip_obj=None,
+                 agents=None, skip_agents=None):
+        """Occlusion of segments (broadcast arrays) by walls, objects and agents."""
+        cfg = self.cfg
+        xlo, xhi, ylo, yhi = walls
+        blk = jnp.zeros(jnp.broadcast_shapes(ax.shape, bx.shape), bool)
+        for w in range(4):
+            blk = blk | vi.seg_aabb_blocked(ax, ay, az, bx, by, bz, xlo[w], xhi[w], ylo[w],
+                                            yhi[w], cfg.wall_height)
+        for k in range(self.num_objects):
+            top = cfg.ramp_height if self._is_ramp[k] else cfg.box_size
+            b = vi.seg_obb_blocked(ax, ay, az, bx, by, bz, opos[k, 0], opos[k, 1],
+                                   jnp.cos(oang[k]), jnp.sin(oang[k]), self.half, top,
+                                   bool(self._is_ramp[k]))
+            if skip_obj is not None:
+                b = b & skip_obj[k]
+            blk = blk | b
+        if agents is not None:
+            apos, az_ = agents
+            r = cfg.agent_radius
+            for m in range(self.num_agents):
+                b = vi.seg_cyl_blocked(ax, ay, az, bx, by, bz, apos[m, 0], apos[m, 1], r,
+                                       az_[m], az_[m] + 2 * r)
+                blk = blk | (b & skip_agents[m])
+        return blk
+
+    def seen_matrix(self, state):
+        """(num_seekers, num_hiders) bool: which seeker sees which hider."""
+        cfg = self.cfg
+        nh = cfg.num_hiders
+        na = self.num_agents
+        walls = ph.wall_pieces(state.door_pos, self.half_gap)
+        pos, z, ang = state.agent_pos, state.agent_z, state.agent_angle
+        r = cfg.agent_radius
+        s, hh = pos[nh:], pos[:nh]
+        ax, ay, az = s[:, 0][:, None], s[:, 1][:, None], (z[nh:] + r)[:, None]
+        bx, by, bz = hh[:, 0][None, :], hh[:, 1][None, :], (z[:nh] + r)[None, :]
+        cs, sn = jnp.cos(ang[nh:])[:, None], jnp.sin(ang[nh:])[:, None]
+        cone = vi.in_cone(ax, ay, cs, sn, bx, by, self._cos_half)
+        ns = cfg.num_seekers
+        skip = []
+        for m in range(na):
+            si = np.arange(ns)[:, None] + nh
+            hi = np.arange(nh)[None, :]
+            skip.append(jnp.asarray((m != si) & (m != hi)))
+        blk = self._blocked(ax, ay, az, bx, by, bz, state.obj_pos, state.obj_angle, walls,
+                            agents=(pos, z), skip_agents=skip)
+        return cone & ~blk
+
+    def _object_visible(self, pos, z, ang, opos, oang, walls):
+        """(na, no) bool: object centres in view of each agent (walls and other objects
+        occlude; agents do not)."""
+        cfg = self.cfg
+        no = self.num_objects
+        r = cfg.agent_radius
+        ax, ay, az = pos[:, 0][:, None], pos[:, 1][:, None], (z + r)[:, None]
+        bx, by = opos[:, 0][None, :], opos[:, 1][None, :]
+        bz = jnp.full((1, no), 0.5 * cfg.box_size, F32)
+        cone = vi.in_cone(ax, ay, jnp.cos(ang)[:, None], jnp.sin(ang)[:, None], bx, by,
+                          self._cos_half)
+        skip = [jnp.asarray(np.arange(no)[None, :] != k) for k in range(no)]
+        blk = self._blocked(ax, ay, az, bx, by, bz, opos, oang, walls, skip_obj=skip)
+        return cone & ~blk
+
+    def door_sealed(self, state):
+        """Whether boxes and ramps block the door for a 0.3 m disc (approximate: some line
+        parallel to the wall within 0.3 m of the door is fully blocked)."""
+        return self._door_sealed(state.door_pos, state.obj_pos, state.obj_angle)
+
+    def _door_sealed(self, door, opos, oang):
+        if not self.cfg.door or self.num_objects == 0:
+            return jnp.zeros((), bool)
+        r = self.cfg.agent_radius
+        free_half = self.half_gap - r - ph.WALL_HW  # centre range through the gap... at s = 0
+        free_half = max(free_half, 0.05)
+        on_v = ph.door_on_vertical(door)
+        al = jnp.where(on_v, jnp.array([0.0, 1.0]), jnp.array([1.0, 0.0]))
+        nm = jnp.where(on_v, jnp.array([1.0, 0.0]), jnp.array([0.0, 1.0]))
+        offs = np.array([-0.3, -0.15, 0.0, 0.15, 0.3], np.float32)
+        u = np.linspace(-1.0, 1.0, 7).astype(np.float32)
+        U = (u[None, :] * (free_half + np.abs(offs)[:, None] + ph.WALL_HW)).reshape(-1)
+        S = np.repeat(offs, len(u))
+        px = door[0] + U * al[0] + S * nm[0]
+        py = door[1] + U * al[1] + S * nm[1]
+        blocked = jnp.zeros(px.shape, bool)
+        for k in range(self.num_objects):
+            d = ph.point_obb_dist(px, py, opos[k, 0], opos[k, 1], jnp.cos(oang[k]),
+                                  jnp.sin(oang[k]), self.half)
+            blocked = blocked | (d < r)
+        return jnp.any(jnp.all(blocked.reshape(len(offs), len(u)), axis=1))
+
+    # ---- dynamics ---------------------------------------------------------------------------
+    def step_env(self, key, state, actions):
+        cfg = self.cfg
+        na, no = self.num_agents, self.num_objects
+        nh = cfg.num_hiders
+        a = jnp.asarray(actions, jnp.int32).reshape(na, 5)
+        t = state.t
+        prep = t < self.prep_steps
+        is_seeker = jnp.asarray(self._is_seeker)
+        can_act = ~(prep & is_seeker)
+        if cfg.hider_frozen:
+            can_act = can_act & is_seeker
+        u = (a[:, :3].astype(F32) - 5.0) / 5.0 * can_act[:, None].astype(F32)
+        grab_a = (a[:, 3] == 1) & can_act
+        lock_a = (a[:, 4] == 1) & can_act
+
+        walls = ph.wall_pieces(state.door_pos, self.half_gap)
+        pos, ang, z = state.agent_pos, state.agent_angle, state.agent_z
+        opos, oang = state.obj_pos, state.obj_angle
+        team = jnp.asarray(self._team)
+        obj_idx = jnp.arange(no)
+
+        # ---- lock and grab (once per step, from the current poses) ----
+        lock_team = state.lock_team
+        held = state.held
+        offset, gangle = state.grab_offset, state.grab_angle
+        if no:
+            ocs, osn = jnp.cos(oang), jnp.sin(oang)
+            dist = ph.point_obb_dist(pos[:, 0][:, None], pos[:, 1][:, None], opos[None, :, 0],
+                                     opos[None, :, 1], ocs[None], osn[None], self.half)
+            vis = self._object_visible(pos, z, ang, opos, oang, walls)
+            reach_lock = vis & (dist <= cfg.lock_radius)
+            locked = lock_team >= 0
+            desire = lock_a[:, None] & reach_lock
+            undesire = ((~lock_a)[:, None] & reach_lock & locked[None, :]
+                        & (team[:, None] == lock_team[None, :]))
+            unlock = jnp.any(undesire, axis=0)
+            do_lock = jnp.any(desire, axis=0) & ~unlock
+            by_hider = jnp.any(desire[:nh], axis=0)
+            new_lock = do_lock & ~locked
+            lock_team = jnp.where(new_lock, jnp.where(by_hider, 0, 1),
+                                  jnp.where(unlock, -1, lock_team)).astype(jnp.int32)
+            locked = lock_team >= 0
+
+            held_oh = held[:, None] == obj_idx[None, :]
+            keep_oh = held_oh & grab_a[:, None] & ~locked[None, :]
+            holding = jnp.any(held_oh, axis=1)
+            low = z < 0.05
+            can_new = grab_a & ~holding & (low | cfg.box_surfing)
+            cand = (vis & (dist <= cfg.grab_radius) & ~locked[None, :]) & can_new[:, None]
+            taken = jnp.any(keep_oh, axis=0)
+            rows = []
+            for i in range(na):
+                c = cand[i] & ~taken
+                k = jnp.argmin(jnp.where(c, dist[i], jnp.inf))
+                oh = (obj_idx == k) & jnp.any(c)
+                rows.append(oh)
+                taken = taken | oh
+            new_oh = jnp.stack(rows)
+            held_oh = keep_oh | new_oh
+            has = jnp.any(held_oh, axis=1)
+            held = jnp.where(has, jnp.argmax(held_oh, axis=1), -1).astype(jnp.int32)
+            cs_a, sn_a = jnp.cos(ang)[:, None], jnp.sin(ang)[:, None]
+            rx, ry = opos[None, :, 0] - pos[:, 0][:, None], opos[None, :, 1] - pos[:, 1][:, None]
+            offx, offy = cs_a * rx + sn_a * ry, -sn_a * rx + cs_a * ry
+            nf = new_oh.astype(F32)
+            is_new = jnp.any(new_oh, axis=1)
+            new_off = jnp.stack([jnp.sum(nf * offx, 1), jnp.sum(nf * offy, 1)], axis=-1)
+            new_ang = jnp.sum(nf * (oang[None, :] - ang[:, None]), 1)
+            offset = jnp.where(is_new[:, None], new_off, jnp.where(has[:, None], offset, 0.0))
+            gangle = jnp.where(is_new, new_ang, jnp.where(has, gangle, 0.0))
+        else:
+            held_oh = jnp.zeros((na, 0), bool)
+            locked = jnp.zeros((0,), bool)
+
+        # ---- substeps ----
+        dt = self.dt_sub
+        carried = jnp.sum(held_oh * jnp.asarray(self._obj_mass)[None, :], axis=1)
+        mass_ratio = cfg.agent_mass / (cfg.agent_mass + carried)
+        acc = u[:, :2] * (cfg.max_speed / cfg.speed_tau) * mass_ratio[:, None]
+        alpha = u[:, 2] * (cfg.max_turn_rate / cfg.turn_tau) * mass_ratio
+        held_any = jnp.any(held_oh, axis=0)
+        frozen_obj = locked | held_any
+
+        def substep(_, carry):
+            pos, vel, ang, w, z, vz, opos, ovel, oang, ow = carry
+            vel = vel + dt * (acc - vel / cfg.speed_tau)
+            w = w + dt * (alpha - w / cfg.turn_tau)
+            p0 = pos
+            pos = pos + vel * dt
+            ang = ang + w * dt
+            o0, oa0 = opos, oang
+            if no:
+                sp = jnp.sqrt(jnp.sum(ovel * ovel, axis=-1) + 1e-12)
+                ovel = ovel * jnp.maximum(0.0, 1.0 - cfg.floor_decel * dt / sp)[:, None]
+                ow = ow * jnp.maximum(0.0, 1.0 - cfg.floor_ang_decel * dt / (jnp.abs(ow) + 1e-9))
+                opos = jnp.where(frozen_obj[:, None], opos, opos + ovel * dt)
+                oang = jnp.where(frozen_obj, oang, oang + ow * dt)
+                opos, oang = self._attach(pos, ang, held_oh, offset, gangle, opos, oang)
+            dpos = pos - p0
+            pos, opos, oang = self._contacts(pos, p0, z, opos, oang, walls, held_oh, locked,
+                                             dpos)
+            if no:
+                opos, oang = self._attach(pos, ang, held_oh, offset, gangle, opos, oang)
+                ovel = jnp.where(locked[:, None], 0.0, (opos - o0) / dt)
+                ow = jnp.where(held_any, _wrap(oang - oa0) / dt, jnp.where(locked, 0.0, ow))
+            vel = (pos - p0) / dt
+            # heights: climb the ramp, step onto tops, fall under gravity
+            sup = self._support(pos, z, dpos, opos, oang, walls)
+            step = jnp.sqrt(jnp.sum(dpos * dpos, axis=-1))
+            standing = vz >= 0.0
+            snap = (sup >= z) | (standing & (z - sup <= step + 0.02))
+            vz_f = vz - cfg.gravity * dt
+            z_f = jnp.maximum(z + vz_f * dt, sup)
+            landed = z_f <= sup
+            z = jnp.where(snap, sup, z_f)
+            vz = jnp.where(snap | landed, 0.0, vz_f)
+            return pos, vel, ang, w, z, vz, opos, ovel, oang, ow
+
+        carry = (pos, state.agent_vel, ang, state.agent_angvel, z, state.agent_vz, opos,
+                 state.obj_vel, oang, state.obj_angvel)
+        carry = jax.lax.fori_loop(0, cfg.n_substeps, substep, carry,
+                                  unroll=cfg.unroll_substeps)
+        pos, vel, ang, w, z, vz, opos, ovel, oang, ow = carry
+
+        nxt = state.replace(agent_pos=pos, agent_vel=vel, agent_angle=_wrap(ang),
+                            agent_angvel=w, agent_z=z, agent_vz=vz, held=held,
+                            grab_offset=offset, grab_angle=gangle, obj_pos=opos, obj_vel=ovel,
+                            obj_angle=_wrap(oang), obj_angvel=ow, lock_team=lock_team,
+                            t=t + 1)
+        # ---- vision and reward on the new state ----
+        seen_m = self.seen_matrix(nxt)
+        seen = jnp.any(seen_m)
+        live = (~prep).astype(F32) * cfg.reward_scale
+        if cfg.reward_mode == "hide_and_seek":
+            r_h = jnp.where(seen, -1.0, 1.0) * live
+        else:
+            r_h = jnp.where(seen, -1.0, 0.0) * live
+        reward = jnp.stack([r_h, -r_h]).astype(F32)
+        nxt, info = self._update_stats(nxt, seen_m, prep)
+        truncated = nxt.t >= self.horizon
+        terminated = jnp.zeros((), bool)
+        info.update(seen=seen.astype(F32), prep=prep.astype(F32),
+                    seeker_height=jnp.max(nxt.agent_z[nh:]),
+                    num_held=jnp.sum(nxt.held >= 0).astype(F32),
+                    num_locked=jnp.sum(nxt.lock_team >= 0).astype(F32))
+        return nxt, reward, terminated, truncated, info
+
+    def _update_stats(self, s, seen_m, prep):
+        cfg = self.cfg
+        nh, nb = cfg.num_hiders, cfg.num_boxes
+        st = s.stats
+        disp = jnp.sqrt(jnp.sum((s.obj_pos - st.obj_start) ** 2, axis=-1))
+        box_move, ramp_move = _max0(disp[:nb]), _max0(disp[nb:])
+        locked = s.lock_team >= 0
+        box_locks, ramp_locks = _sum0(locked[:nb]), _sum0(locked[nb:])
+        sealed = self._door_sealed(s.door_pos, s.obj_pos, s.obj_angle).astype(F32)
+        ramp_by_h = _any0(s.lock_team[nb:] == 0).astype(F32)
+        rp = s.obj_pos[nb:]
+        ramp_in = _any0(ph.in_room(rp[:, 0], rp[:, 1])).astype(F32)
+        cur = jnp.stack([box_move, ramp_move, box_locks, ramp_locks, sealed, ramp_by_h,
+                         ramp_in]).astype(F32)
+        prep_vals = jnp.where(s.t <= self.prep_steps, cur, st.prep)
+        hp = s.agent_pos[:nh]
+        frac = jnp.mean(ph.in_room(hp[:, 0], hp[:, 1]).astype(F32))
+        seen = jnp.any(seen_m)
+        high = s.agent_z[nh:] > 0.4
+        from_h = jnp.any(jnp.any(seen_m, axis=1) & high)
+        live = ~prep
+        st = st.replace(
+            prep=prep_vals,
+            in_room_sum=st.in_room_sum + frac,
+            seeker_max_z=jnp.maximum(st.seeker_max_z, jnp.max(s.agent_z[nh:])),
+            seen_from_height=jnp.maximum(st.seen_from_height, from_h.astype(F32)),
+            seen_any=jnp.maximum(st.seen_any, (seen & live).astype(F32)),
+            seen_steps=st.seen_steps + (seen & live).astype(F32),
+        )
+        s = s.replace(stats=st)
+        steps = jnp.maximum(s.t, 1).astype(F32)
+        live_steps = jnp.maximum(s.t - self.prep_steps, 1).astype(F32)
+        pv = dict(zip(PREP_STATS, [prep_vals[i] for i in range(len(PREP_STATS))], strict=True))
+        info = {
+            "ep/box_max_move_prep": pv["box_max_move_prep"],
+            "ep/box_max_move": box_move,
+            "ep/ramp_max_move_prep": pv["ramp_max_move_prep"],
+            "ep/ramp_max_move": ramp_move,
+            "ep/box_locks_prep": pv["box_locks_prep"],
+            "ep/box_locks": box_locks,
+            "ep/ramp_locks_prep": pv["ramp_locks_prep"],
+            "ep/ramp_locks": ramp_locks,
+            "ep/door_sealed_prep": pv["door_sealed_prep"],
+            "ep/hiders_in_room_frac": st.in_room_sum / steps,
+            "ep/seeker_max_height": st.seeker_max_z,
+            "ep/seen_from_height": st.seen_from_height,
+            "ep/ramp_locked_by_hiders_prep": pv["ramp_locked_by_hiders_prep"],
+            "ep/ramp_in_room_prep": pv["ramp_in_room_prep"],
+            "ep/seen_frac": st.seen_steps / live_steps,
+            "ep/success": st.seen_any,
+            "door_sealed": sealed,
+        }
+        return s, info
+
+    # ---- views ------------------------------------------------------------------------------
+    def _agent_features(self, s):
+        cs, sn = jnp.cos(s.agent_angle), jnp.sin(s.agent_angle)
+        team = jnp.asarray(self._team)
+        return jnp.stack([
+            s.agent_pos[:, 0], s.agent_pos[:, 1], s.agent_vel[:, 0], s.agent_vel[:, 1], cs, sn,
+            s.agent_angvel, s.agent_z, (team == 0).astype(F32), (team == 1).astype(F32),
+            (s.held >= 0).astype(F32)], axis=-1).astype(F32)
+
+    def _object_features(self, s, mine):
+        """(..., no, G) object features; ``mine`` (..., no) is the locked-by-my-team flag."""
+        no = self.num_objects
+        held = jnp.any(s.held[:, None] == jnp.arange(no)[None, :], axis=0).astype(F32)
+        base = [s.obj_pos[:, 0], s.obj_pos[:, 1], s.obj_vel[:, 0], s.obj_vel[:, 1],
+                jnp.cos(s.obj_angle), jnp.sin(s.obj_angle), s.obj_angvel,
+                (s.lock_team == 0).astype(F32), (s.lock_team == 1).astype(F32)]
+        tail = [held, jnp.asarray(self._is_ramp, F32)]
+        shape = mine.shape
+        base = [jnp.broadcast_to(x, shape) for x in base]
+        tail = [jnp.broadcast_to(x, shape) for x in tail]
+        return jnp.stack(base + [mine.astype(F32)] + tail, axis=-1).astype(F32)
+
+    def _global_features(self, s):
+        on_v = ph.door_on_vertical(s.door_pos).astype(F32)
+        if not self.cfg.door:
+            on_v = jnp.zeros((), F32)
+        t = s.t.astype(F32)
+        in_prep = (s.t < self.prep_steps).astype(F32)
+        left = jnp.maximum(self.prep_steps - t, 0.0) / self.horizon
+        return jnp.stack([s.door_pos[0], s.door_pos[1], on_v, t / self.horizon, in_prep,
+                          left]).astype(F32)
+
+    def observe(self, state):
+        na, no = self.num_agents, self.num_objects
+        af = self._agent_features(state)[self._obs_order].reshape(na, -1)
+        team = jnp.asarray(self._team)
+        parts = [af]
+        if no:
+            mine = state.lock_team[None, :] == team[:, None]  # (na, no)
+            of = self._object_features(state, mine).reshape(na, -1)
+            parts.append(of)
+        g = jnp.broadcast_to(self._global_features(state), (na, self.nhf))
+        parts.append(g)
+        return jnp.concatenate(parts, axis=-1)
+
+    def global_state(self, state):
+        """Flat: all agents in index order, objects (the my-team slot holds 'locked'),
+        globals."""
+        parts = [self._agent_features(state).reshape(-1)]
+        if self.num_objects:
+            of = self._object_features(state, state.lock_team >= 0).reshape(-1)
+            parts.append(of)
+        parts.append(self._global_features(state))
+        return jnp.concatenate(parts)
+
+    def state_vector(self, state):
+        """Positions in metres: agents, objects, door."""
+        return jnp.concatenate([state.agent_pos.reshape(-1), state.obj_pos.reshape(-1),
+                                state.door_pos]).astype(F32)
+
+
+def _barrier(*lists):
+    """Materialise intermediate values (a fusion boundary).
+
+    XLA:CPU fuses the long Gauss-Seidel chains of the contact pass into one loop kernel whose
+    code re-evaluates shared sub-expressions, so its cost grows about 12x per chained wall
+    contact (seconds per step). ``optimization_barrier`` is dropped on CPU and a trip-count-1
+    loop is inlined; a product with the identity is not fused, so it cuts the chain for a
+    negligible cost.
+    """
+    flat, tree = jax.tree.flatten(lists)
+    st = jnp.stack(flat, axis=-1)
+    st = st @ jnp.asarray(np.eye(len(flat), dtype=np.float32))
+    return jax.tree.unflatten(tree, [st[..., i] for i in range(len(flat))])
+
+
+def _wrap(a):
+    return jnp.mod(a + jnp.pi, 2 * jnp.pi) - jnp.pi
+
+
+def make_hide_and_seek(**kwargs) -> HideAndSeek:
+    return HideAndSeek("hide-and-seek", **kwargs)
+
+
+def make_ramp_use(**kwargs) -> HideAndSeek:
+    """Cooperative Ramp-Use task (paper 5.4): no door, horizon 60, no preparation, one still
+    hider inside the room, one seeker; the seeker scores +1 (the hider -1) on steps it sees
+    the hider; ``ep/success`` is whether it ever did."""
+    base = dict(num_hiders=1, num_seekers=1, num_boxes=0, num_ramps=1, door=False, horizon=60,
+                prep_fraction=0.0, hider_frozen=True, hider_spawn="room", ramp_spawn="outside",
+                reward_mode="success")
+    base.update(kwargs)
+    return HideAndSeek("hide-and-seek-ramp-use", **base)
