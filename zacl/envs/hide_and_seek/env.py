@@ -47,6 +47,8 @@ class HNSStats:
     seen_from_height: jax.Array  # () 1 once a seeker above 0.4 m saw a hider
     seen_any: jax.Array  # () 1 once a hider was seen after preparation
     seen_steps: jax.Array  # () number of steps after preparation with a hider seen
+    steps: jax.Array  # () steps accumulated in this episode
+    live_steps: jax.Array  # () steps accumulated after preparation
 
 
 @struct.dataclass
@@ -194,6 +196,8 @@ class HideAndSeek(TeamEnv):
         self._is_ramp = np.array([False] * nb + [True] * nr)
         self._obj_mass = np.array([cfg.box_mass] * nb + [cfg.ramp_mass] * nr, np.float32)
         self._cos_half = math.cos(math.radians(cfg.vision_angle / 2))
+        slope = math.atan2(cfg.ramp_height, cfg.box_size)
+        self._slope_lift = cfg.agent_radius * (1.0 / math.cos(slope) - 1.0)
         self.nf, self.ng, self.nhf = len(AGENT_FEATURES), len(OBJECT_FEATURES), len(
             GLOBAL_FEATURES)
         layout = [("self", 1, self.nf)]
@@ -245,7 +249,7 @@ class HideAndSeek(TeamEnv):
         z = jnp.zeros((), F32)
         return HNSStats(obj_start=obj_pos, prep=jnp.zeros((len(PREP_STATS),), F32),
                         in_room_sum=z, seeker_max_z=z, seen_from_height=z, seen_any=z,
-                        seen_steps=z)
+                        seen_steps=z, steps=z, live_steps=z)
 
     def episode_start(self, state):
         """Reset the clock and the per-episode statistics (physics state is kept)."""
@@ -365,7 +369,7 @@ class HideAndSeek(TeamEnv):
             pos, opos, oang = c
             pos = self._seekers_outside(pos)
             return self._contacts(pos, pos, z, opos, oang, walls, no_held, locked,
-                                  jnp.zeros_like(pos))
+                                  jnp.zeros_like(pos), solid=True)
 
         pos, opos, oang = jax.lax.fori_loop(0, passes, one_pass, (pos, opos, oang))
         pos = self._seekers_outside(pos)
@@ -422,11 +426,12 @@ class HideAndSeek(TeamEnv):
             raise InvalidStateError(f"{self.name}: t={t} outside [0, {self.horizon})")
 
     # ---- contacts -------------------------------------------------------------------------
-    def _contacts(self, pos, p0, z, opos, oang, walls, held_oh, locked, dpos):
+    def _contacts(self, pos, p0, z, opos, oang, walls, held_oh, locked, dpos, solid=False):
         """One projection pass over every contact; returns new agent and object poses.
 
         ``p0`` are the agent positions before this substep's move (which side of a wall an
-        agent came from), ``dpos`` the move itself (how far up a ramp it walked).
+        agent came from), ``dpos`` the move itself (how far up a ramp it walked). With
+        ``solid`` (placements) agents collide with ramps and boxes whatever their height.
         """
         cfg = self.cfg
         na, no = self.num_agents, self.num_objects
@@ -463,6 +468,8 @@ class HideAndSeek(TeamEnv):
                     blocked = z[i] + climb < top
                 else:
                     blocked = z[i] < cfg.box_size - cfg.climb_tol
+                if solid:
+                    blocked = True
                 act = blocked & (pen > 0) & ~held_oh[i, k]
                 ws = w_a[i] + w_o[k]
                 c = jnp.where(act, pen / ws, 0.0)
@@ -543,9 +550,12 @@ class HideAndSeek(TeamEnv):
             cs, sn = jnp.cos(oang[k]), jnp.sin(oang[k])
             inside, lx = ph.point_in_obb(x, y, opos[k, 0], opos[k, 1], cs, sn, h)
             if self._is_ramp[k]:
+                # a sphere resting on the slope: its bottom is r (1 / cos(slope) - 1) above
+                # the surface under its centre (6 cm on the 45 degree ramp)
                 top = cfg.ramp_height * (lx + h) / (2 * h)
                 up = jnp.maximum(dpos[:, 0] * cs + dpos[:, 1] * sn, 0.0)
                 ok = inside & (top <= z + cfg.climb_tol + up * cfg.ramp_height / (2 * h))
+                top = jnp.minimum(top + self._slope_lift, cfg.ramp_height)
                 sup = jnp.maximum(sup, jnp.where(ok, top, 0.0))
             else:
                 ok = inside & (z >= cfg.box_size - cfg.climb_tol)
@@ -742,8 +752,6 @@ class HideAndSeek(TeamEnv):
             ang = ang + w * dt
             o0, oa0 = opos, oang
             if no:
-                sp = jnp.sqrt(jnp.sum(ovel * ovel, axis=-1) + 1e-12)
-                ovel = ovel * jnp.maximum(0.0, 1.0 - cfg.floor_decel * dt / sp)[:, None]
                 ow = ow * jnp.maximum(0.0, 1.0 - cfg.floor_ang_decel * dt / (jnp.abs(ow) + 1e-9))
                 opos = jnp.where(frozen_obj[:, None], opos, opos + ovel * dt)
                 oang = jnp.where(frozen_obj, oang, oang + ow * dt)
@@ -752,6 +760,12 @@ class HideAndSeek(TeamEnv):
             pos, opos, oang = self._contacts(pos, p0, z, opos, oang, walls, held_oh, locked,
                                              dpos)
             if no:
+                # Coulomb floor friction on the displacement, after the contacts: a push
+                # weaker than friction does not move a box (no creeping)
+                dop = opos - o0
+                dn = jnp.sqrt(jnp.sum(dop * dop, axis=-1) + 1e-18)
+                fr = jnp.maximum(0.0, 1.0 - cfg.floor_decel * dt * dt / dn)
+                opos = jnp.where(frozen_obj[:, None], opos, o0 + dop * fr[:, None])
                 opos, oang = self._attach(pos, ang, held_oh, offset, gangle, opos, oang)
                 ovel = jnp.where(locked[:, None], 0.0, (opos - o0) / dt)
                 ow = jnp.where(held_any, _wrap(oang - oa0) / dt, jnp.where(locked, 0.0, ow))
@@ -825,10 +839,12 @@ class HideAndSeek(TeamEnv):
             seen_from_height=jnp.maximum(st.seen_from_height, from_h.astype(F32)),
             seen_any=jnp.maximum(st.seen_any, (seen & live).astype(F32)),
             seen_steps=st.seen_steps + (seen & live).astype(F32),
+            steps=st.steps + 1.0,
+            live_steps=st.live_steps + live.astype(F32),
         )
         s = s.replace(stats=st)
-        steps = jnp.maximum(s.t, 1).astype(F32)
-        live_steps = jnp.maximum(s.t - self.prep_steps, 1).astype(F32)
+        steps = jnp.maximum(st.steps, 1.0)
+        live_steps = jnp.maximum(st.live_steps, 1.0)
         pv = dict(zip(PREP_STATS, [prep_vals[i] for i in range(len(PREP_STATS))], strict=True))
         info = {
             "ep/box_max_move_prep": pv["box_max_move_prep"],
