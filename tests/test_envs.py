@@ -33,8 +33,34 @@ def _assert_tree_equal(a, b):
         np.testing.assert_array_equal(x, y)
 
 
+def _assert_tree_close(a, b, rtol=1e-6, atol=1e-6):
+    assert jax.tree.structure(a) == jax.tree.structure(b)
+    for x, y in zip(_leaves(a), _leaves(b), strict=True):
+        assert x.shape == y.shape and x.dtype == y.dtype
+        np.testing.assert_allclose(x, y, rtol=rtol, atol=atol)
+
+
 def _index(tree, *idx):
     return jax.tree.map(lambda x: np.asarray(x)[idx], tree)
+
+
+def _action_shape(env):
+    """``(num_agents,)`` for one action head, ``(num_agents, heads)`` for several."""
+    dims = env.action_dims
+    return (env.num_agents,) if len(dims) == 1 else (env.num_agents, len(dims))
+
+
+def _zero_actions(env):
+    return jnp.zeros(_action_shape(env), jnp.int32)
+
+
+def _cyclic_actions(env):
+    """Agent i takes action i (modulo each head's size) in every head."""
+    dims = env.action_dims
+    if len(dims) == 1:
+        return jnp.arange(env.num_agents, dtype=jnp.int32) % env.num_actions
+    i = jnp.arange(env.num_agents, dtype=jnp.int32)[:, None]
+    return (i % jnp.asarray(dims, jnp.int32)).astype(jnp.int32)
 
 
 def _step_at(env, t):
@@ -78,13 +104,14 @@ def _make_rollout_fn(env):
         k0, kr, ka, kp = jax.random.split(key, 4)
         s0 = env.sample_initial_state(k0)
         reset_state = env.sample_initial_state(kr)
-        pref = jax.random.randint(kp, (env.num_agents,), 0, env.num_actions)
+        pref = env.random_actions(kp)
 
         def body(carry, k):
             state, ep_len = carry
             k_act, k_step, k_use = jax.random.split(k, 3)
-            actions = jax.random.randint(k_act, (env.num_agents,), 0, env.num_actions)
+            actions = env.random_actions(k_act)
             use = biased & (jax.random.uniform(k_use, (env.num_agents,)) < 0.8)
+            use = use.reshape(use.shape + (1,) * (actions.ndim - 1))  # over every head
             actions = jnp.where(use, pref, actions)
             res = env.step(k_step, state, actions, reset_state)
             nxt, rew, term, trunc, _ = env.step_env(k_step, state, actions)
@@ -154,6 +181,10 @@ def test_static_attributes(name):
         value = getattr(env, attr)
         assert isinstance(value, int) and value >= 1, attr
     assert env.num_actions >= 2
+    assert len(env.action_dims) >= 1 and all(int(d) >= 2 for d in env.action_dims)
+    a = env.random_actions(jax.random.PRNGKey(0))
+    assert a.shape == _action_shape(env) and jnp.issubdtype(a.dtype, jnp.integer)
+    assert bool(jnp.all((a >= 0) & (a < jnp.asarray(env.action_dims))))
     assert len(env.team_names) == 2
 
 
@@ -175,7 +206,7 @@ def test_shapes_and_dtypes(name):
         assert isinstance(want, jax.ShapeDtypeStruct)
         assert want.shape == leaf.shape and want.dtype == leaf.dtype
 
-    actions = jnp.zeros((env.num_agents,), jnp.int32)
+    actions = _zero_actions(env)
     res = _jit_step(name)(jax.random.PRNGKey(2), state, actions, state)
     assert isinstance(res, StepResult)
     assert res.obs.shape == (env.num_agents, env.obs_dim)
@@ -308,9 +339,12 @@ def test_jit_and_vmap_match_single_eager(name):
     states = jax.tree.map(jnp.asarray, _index(traj["state"], slice(None), t))
     reset_state = jax.tree.map(jnp.asarray, reset_state)
     keys = jax.random.split(jax.random.PRNGKey(9), BATCH)
-    actions = jax.random.randint(
-        jax.random.PRNGKey(10), (BATCH, env.num_agents), 0, env.num_actions
-    )
+    if len(env.action_dims) == 1:
+        actions = jax.random.randint(
+            jax.random.PRNGKey(10), (BATCH, env.num_agents), 0, env.num_actions
+        )
+    else:
+        actions = jax.vmap(env.random_actions)(jax.random.split(jax.random.PRNGKey(10), BATCH))
     batched = jax.jit(jax.vmap(env.step))(keys, states, actions, reset_state)
     vobs = jax.jit(jax.vmap(env.observe))(states)
     vglobal = jax.vmap(env.global_state)(states)
@@ -328,7 +362,10 @@ def test_jit_and_vmap_match_single_eager(name):
         np.testing.assert_allclose(vglobal[b], env.global_state(s), rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(vsv[b], env.state_vector(s), rtol=1e-6, atol=1e-6)
         obs0, st0 = env.reset(keys[b])
-        _assert_tree_equal(_index(vreset[1], b), st0)
+        if isinstance(env, PredatorPrey):
+            _assert_tree_equal(_index(vreset[1], b), st0)
+        else:  # spawns resolved by float projection passes: batched and eager agree to ulps
+            _assert_tree_close(_index(vreset[1], b), st0)
         np.testing.assert_allclose(vreset[0][b], obs0, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(vrts[0][b], env.observe(s), rtol=1e-6, atol=1e-6)
         _assert_tree_equal(_index(vrts[1], b), s)
@@ -361,7 +398,7 @@ def test_stepping_restored_state_matches_original(name):
     from_arrays = jax.tree.map(lambda x: np.asarray(x), original)
     leaves, treedef = jax.tree.flatten(original)
     from_lists = jax.tree.unflatten(treedef, [np.array(np.asarray(x).tolist()) for x in leaves])
-    actions = jnp.arange(env.num_agents, dtype=jnp.int32) % env.num_actions
+    actions = _cyclic_actions(env)
     key = jax.random.PRNGKey(4)
     want = _jit_step(name)(key, original, actions, original)
     for restored in (from_arrays, from_lists):

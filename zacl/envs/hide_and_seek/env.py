@@ -895,8 +895,9 @@ class HideAndSeek(TeamEnv):
             on_v = jnp.zeros((), F32)
         t = s.t.astype(F32)
         in_prep = (s.t < self.prep_steps).astype(F32)
-        left = jnp.maximum(self.prep_steps - t, 0.0) / self.horizon
-        return jnp.stack([s.door_pos[0], s.door_pos[1], on_v, t / self.horizon, in_prep,
+        inv = np.float32(1.0 / self.horizon)  # a product, identical jitted and eager
+        left = jnp.maximum(self.prep_steps - t, 0.0) * inv
+        return jnp.stack([s.door_pos[0], s.door_pos[1], on_v, t * inv, in_prep,
                           left]).astype(F32)
 
     def observe(self, state):
