@@ -432,99 +432,92 @@ class HideAndSeek(TeamEnv):
         ``p0`` are the agent positions before this substep's move (which side of a wall an
         agent came from), ``dpos`` the move itself (how far up a ramp it walked). With
         ``solid`` (placements) agents collide with ramps and boxes whatever their height.
+        Within a contact group (object-object, agent-object, agent-agent) corrections are
+        summed over pairs (Jacobi, vectorised); the groups, and the walls one by one, are
+        applied in sequence (Gauss-Seidel).
         """
         cfg = self.cfg
         na, no = self.num_agents, self.num_objects
         r, h = cfg.agent_radius, self.half
-        px, py = [pos[i, 0] for i in range(na)], [pos[i, 1] for i in range(na)]
-        ox, oy = [opos[k, 0] for k in range(no)], [opos[k, 1] for k in range(no)]
-        ocs = [jnp.cos(oang[k]) for k in range(no)]
-        osn = [jnp.sin(oang[k]) for k in range(no)]
         m_a = cfg.agent_mass
-        holder_mass = [jnp.sum(held_oh[:, k]) * m_a for k in range(no)]
-        carried = [jnp.sum(held_oh[i] * self._obj_mass) for i in range(na)]
-        w_a = [1.0 / (m_a + carried[i]) for i in range(na)]
-        w_o = [jnp.where(locked[k], 0.0, 1.0 / (float(self._obj_mass[k]) + holder_mass[k]))
-               for k in range(no)]
-        o_pred = [(ox[k], oy[k]) for k in range(no)]
+        mass = jnp.asarray(self._obj_mass)
+        hf = held_oh.astype(F32)
+        w_a = 1.0 / (m_a + jnp.sum(hf * mass[None, :], axis=1))  # (na,)
+        w_o = jnp.where(locked, 0.0, 1.0 / (mass + m_a * jnp.sum(hf, axis=0)))  # (no,)
+        o_pred = opos
+        px, py = pos[:, 0], pos[:, 1]
+        if no:
+            ox, oy = opos[:, 0], opos[:, 1]
+            ocs, osn = jnp.cos(oang), jnp.sin(oang)
         # 1. object - object
-        for k in range(no):
-            for l in range(k + 1, no):
-                ov, nx, ny = ph.obb_obb(ox[k], oy[k], ocs[k], osn[k], h, h,
-                                        ox[l], oy[l], ocs[l], osn[l], h, h)
-                ws = w_o[k] + w_o[l]
-                c = jnp.where((ov > 0) & (ws > 0), ov / jnp.maximum(ws, 1e-9), 0.0)
-                ox[k], oy[k] = ox[k] - c * w_o[k] * nx, oy[k] - c * w_o[k] * ny
-                ox[l], oy[l] = ox[l] + c * w_o[l] * nx, oy[l] + c * w_o[l] * ny
-        px, py, ox, oy = _barrier(px, py, ox, oy)
+        if no > 1:
+            ov, nx, ny = ph.obb_obb(ox[:, None], oy[:, None], ocs[:, None], osn[:, None], h, h,
+                                    ox[None, :], oy[None, :], ocs[None, :], osn[None, :], h, h)
+            ws = w_o[:, None] + w_o[None, :]
+            off = ~jnp.eye(no, dtype=bool)
+            c = jnp.where((ov > 0) & (ws > 0) & off, ov / jnp.maximum(ws, 1e-9), 0.0)
+            ox = ox - w_o * jnp.sum(c * nx, axis=1)
+            oy = oy - w_o * jnp.sum(c * ny, axis=1)
         # 2. agent - object (height gated: an agent above the obstacle's top passes over it)
-        for i in range(na):
-            for k in range(no):
-                pen, nx, ny, qx = ph.disc_obb(px[i], py[i], r, ox[k], oy[k], ocs[k], osn[k], h)
-                if self._is_ramp[k]:
-                    top = cfg.ramp_height * (qx + h) / (2 * h)
-                    up = jnp.maximum(dpos[i, 0] * ocs[k] + dpos[i, 1] * osn[k], 0.0)
-                    climb = cfg.climb_tol + up * cfg.ramp_height / (2 * h)
-                    blocked = z[i] + climb < top
-                else:
-                    blocked = z[i] < cfg.box_size - cfg.climb_tol
-                if solid:
-                    blocked = True
-                act = blocked & (pen > 0) & ~held_oh[i, k]
-                ws = w_a[i] + w_o[k]
-                c = jnp.where(act, pen / ws, 0.0)
-                px[i], py[i] = px[i] + c * w_a[i] * nx, py[i] + c * w_a[i] * ny
-                ox[k], oy[k] = ox[k] - c * w_o[k] * nx, oy[k] - c * w_o[k] * ny
-        px, py, ox, oy = _barrier(px, py, ox, oy)
+        if no:
+            pen, nx, ny, qx = ph.disc_obb(px[:, None], py[:, None], r, ox[None, :],
+                                          oy[None, :], ocs[None, :], osn[None, :], h)
+            if solid:
+                blocked = jnp.ones((na, no), bool)
+            else:
+                top = cfg.ramp_height * (qx + h) / (2 * h)
+                up = jnp.maximum(dpos[:, 0:1] * ocs[None, :] + dpos[:, 1:2] * osn[None, :], 0.0)
+                climb = cfg.climb_tol + up * (cfg.ramp_height / (2 * h))
+                zc = z[:, None]
+                blocked = jnp.where(jnp.asarray(self._is_ramp)[None, :], zc + climb < top,
+                                    zc < cfg.box_size - cfg.climb_tol)
+            act = blocked & (pen > 0) & ~held_oh
+            c = jnp.where(act, pen / (w_a[:, None] + w_o[None, :]), 0.0)
+            px = px + w_a * jnp.sum(c * nx, axis=1)
+            py = py + w_a * jnp.sum(c * ny, axis=1)
+            ox = ox - w_o * jnp.sum(c * nx, axis=0)
+            oy = oy - w_o * jnp.sum(c * ny, axis=0)
         # 3. agent - agent (only at overlapping heights)
-        for i in range(na):
-            for j in range(i + 1, na):
-                dx, dy = px[j] - px[i], py[j] - py[i]
-                d = jnp.sqrt(dx * dx + dy * dy + 1e-12)
-                pen = 2 * r - d
-                act = (pen > 0) & (jnp.abs(z[i] - z[j]) < 2 * r)
-                ws = w_a[i] + w_a[j]
-                c = jnp.where(act, pen / (ws * d), 0.0)
-                px[i], py[i] = px[i] - c * w_a[i] * dx, py[i] - c * w_a[i] * dy
-                px[j], py[j] = px[j] + c * w_a[j] * dx, py[j] + c * w_a[j] * dy
-        px, py, ox, oy = _barrier(px, py, ox, oy)
-        # 4. objects against the inner walls and the outer boundary
+        if na > 1:
+            dx = px[None, :] - px[:, None]  # from i to j
+            dy = py[None, :] - py[:, None]
+            d = jnp.sqrt(dx * dx + dy * dy + 1e-12)
+            pen = 2 * r - d
+            off = ~jnp.eye(na, dtype=bool)
+            act = (pen > 0) & (jnp.abs(z[:, None] - z[None, :]) < 2 * r) & off
+            c = jnp.where(act, pen / ((w_a[:, None] + w_a[None, :]) * d), 0.0)
+            px = px - w_a * jnp.sum(c * dx, axis=1)
+            py = py - w_a * jnp.sum(c * dy, axis=1)
+        # 4. objects against the inner walls (one by one) and the outer boundary
         xlo, xhi, ylo, yhi = walls
-        for k in range(no):
+        if no:
+            ox, oy = _barrier(ox, oy)
             for w in range(4):
                 wcx, wcy = 0.5 * (xlo[w] + xhi[w]), 0.5 * (ylo[w] + yhi[w])
                 whx, why = 0.5 * (xhi[w] - xlo[w]), 0.5 * (yhi[w] - ylo[w])
-                ov, nx, ny = ph.obb_obb(ox[k], oy[k], ocs[k], osn[k], h, h,
-                                        wcx, wcy, 1.0, 0.0, whx, why)
-                c = jnp.where((ov > 0) & (w_o[k] > 0), ov, 0.0)
-                ox[k], oy[k] = ox[k] - c * nx, oy[k] - c * ny
-                ox, oy = _barrier(ox, oy)
-            ex, _ = ph.obb_extent(ocs[k], osn[k], h)
-            ox[k] = jnp.clip(ox[k], ph.LO + ex, ph.HI - ex)
-            oy[k] = jnp.clip(oy[k], ph.LO + ex, ph.HI - ex)
-        px, py, ox, oy = _barrier(px, py, ox, oy)
-        # 5. a held object's correction moves its holder (kinematic attachment)
-        for i in range(na):
-            for k in range(no):
-                hk = held_oh[i, k]
-                px[i] = px[i] + jnp.where(hk, ox[k] - o_pred[k][0], 0.0)
-                py[i] = py[i] + jnp.where(hk, oy[k] - o_pred[k][1], 0.0)
-        px, py, ox, oy = _barrier(px, py, ox, oy)
+                ov, nx, ny = ph.obb_obb(ox, oy, ocs, osn, h, h, wcx, wcy, 1.0, 0.0, whx, why)
+                c = jnp.where((ov > 0) & (w_o > 0), ov, 0.0)
+                ox, oy = _barrier(ox - c * nx, oy - c * ny)
+            ex, _ = ph.obb_extent(ocs, osn, h)
+            ox = jnp.clip(ox, ph.LO + ex, ph.HI - ex)
+            oy = jnp.clip(oy, ph.LO + ex, ph.HI - ex)
+            # 5. a held object's correction moves its holder (kinematic attachment)
+            px = px + jnp.sum(hf * (ox - o_pred[:, 0])[None, :], axis=1)
+            py = py + jnp.sum(hf * (oy - o_pred[:, 1])[None, :], axis=1)
         # 6. agents against the inner walls (side memory) and the outer boundary
-        wall_active = [z[i] < cfg.wall_height - cfg.climb_tol for i in range(na)]
-        for i in range(na):
-            for w in range(4):
-                if w < 2:  # vertical pieces: along y, across x
-                    py[i], px[i] = ph.disc_wall(py[i], px[i], p0[i, 0], ylo[w], yhi[w], r,
-                                                wall_active[i])
-                else:
-                    px[i], py[i] = ph.disc_wall(px[i], py[i], p0[i, 1], xlo[w], xhi[w], r,
-                                                wall_active[i])
-            px[i] = jnp.clip(px[i], ph.LO + r, ph.HI - r)
-            py[i] = jnp.clip(py[i], ph.LO + r, ph.HI - r)
-        pos = jnp.stack([jnp.stack(px), jnp.stack(py)], axis=-1)
+        active = z < cfg.wall_height - cfg.climb_tol
+        px, py = _barrier(px, py)
+        for w in range(4):
+            if w < 2:  # vertical pieces: along y, across x
+                py, px = ph.disc_wall(py, px, p0[:, 0], ylo[w], yhi[w], r, active)
+            else:
+                px, py = ph.disc_wall(px, py, p0[:, 1], xlo[w], xhi[w], r, active)
+            px, py = _barrier(px, py)
+        px = jnp.clip(px, ph.LO + r, ph.HI - r)
+        py = jnp.clip(py, ph.LO + r, ph.HI - r)
+        pos = jnp.stack([px, py], axis=-1)
         if no:
-            opos = jnp.stack([jnp.stack(ox), jnp.stack(oy)], axis=-1)
+            opos = jnp.stack([ox, oy], axis=-1)
         return pos, opos, oang
 
     def _attach(self, pos, ang, held_oh, offset, gangle, opos, oang):
