@@ -383,3 +383,19 @@ def test_buffer_scores_are_latest_ensemble_variance(run, env):
     want = np.asarray(run["vscore"](ts, glob))
     got = np.asarray(ts.buffer.scores)[valid]
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+
+
+def test_attention_network_trains_in_the_learner():
+    from zacl.networks import EntityActor, EntityCriticEnsemble
+
+    env = make("predator-prey", horizon=HORIZON)
+    cfg = dataclasses.replace(CFG, network="attention", embed=16, heads=2, hidden=(16,))
+    tr = Trainer(env, cfg)
+    assert isinstance(tr.actors[0], EntityActor)
+    assert isinstance(tr.critic, EntityCriticEnsemble)
+    ts0 = tr.init(jax.random.PRNGKey(0))
+    ts1, metrics = jax.jit(tr.iterate)(ts0)
+    moved = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), ts0.actor_params,
+                         ts1.actor_params)
+    assert max(jax.tree.leaves(moved)) > 0
+    assert np.isfinite(float(metrics["predator/value_loss"]))

@@ -44,6 +44,10 @@ class TrainConfig:
     epochs: int = 4
     minibatches: int = 2
     hidden: tuple = (64, 64)
+    network: str = "mlp"  # mlp | attention (entity attention; the env needs entity_layout)
+    embed: int = 128  # attention: entity embedding size
+    heads: int = 4  # attention: heads
+    attn_blocks: int = 1  # attention: residual self-attention blocks
     ensemble: int = 0  # critics per team; 0 = by algo (zacl 3, mappo 1)
     # ZACL curriculum (paper Table 2, SPEC 2)
     curriculum: bool | None = None  # None = by algo (on for zacl, off for mappo)
@@ -120,7 +124,11 @@ KEY_HELP = {
     "adv_norm": "normalise advantages per batch (off keeps their scale, e.g. matrix games)",
     "epochs": "PPO epochs per iteration",
     "minibatches": "minibatches per epoch (>= 2 so critics see different splits)",
-    "hidden": "MLP hidden sizes, e.g. 64,64",
+    "hidden": "MLP hidden sizes, e.g. 64,64 (attention: the layers after pooling)",
+    "network": "mlp | attention (entity encoders + self-attention + pooling)",
+    "embed": "attention: entity embedding size",
+    "heads": "attention: number of heads (must divide embed)",
+    "attn_blocks": "attention: residual self-attention blocks",
     "ensemble": "critics per team (0 = 3 with the variance curriculum, else 1)",
     "curriculum": "state-buffer curriculum on/off (none = by algo; also --curriculum)",
     "p_exp": "probability that an episode starts from the buffer",
@@ -254,6 +262,11 @@ def validate(cfg: TrainConfig) -> None:
                  "score_floor"):
         if getattr(cfg, name) <= 0:
             raise ConfigError(f"--set {name}", f"must be > 0, got {getattr(cfg, name)}")
+    if cfg.network not in ("mlp", "attention"):
+        raise ConfigError("--set network", f"must be mlp or attention, got {cfg.network!r}")
+    if cfg.embed < 1 or cfg.heads < 1 or cfg.embed % cfg.heads or cfg.attn_blocks < 0:
+        raise ConfigError("--set heads", f"need embed >= 1 divisible by heads >= 1 and "
+                          f"attn_blocks >= 0 (got {cfg.embed}, {cfg.heads}, {cfg.attn_blocks})")
     if cfg.pool_kind not in ("ring", "reservoir"):
         raise ConfigError("--set pool_kind", f"must be ring or reservoir, got {cfg.pool_kind!r}")
     if not 0.0 <= cfg.pfsp_uniform <= 1.0:

@@ -352,12 +352,12 @@ def evaluate_run(run: Run, ts, episodes: int = 1000) -> dict:
     """Versus-random evaluation of every seed's actors (team 0 returns)."""
     from zacl.evaluation.play import make_play, versus_random
 
-    play = make_play(run.env, run.cfg.hidden, episodes)  # compiled once for all seeds
+    play = make_play(run.trainer, episodes)  # compiled once for all seeds
     per_seed = []
     for s in range(run.seeds):
         params = jax.tree.map(lambda x, s=s: x[s], ts.actor_params)
-        per_seed.append(versus_random(run.env, run.cfg.hidden, params,
-                                      jax.random.PRNGKey(10_000 + s), episodes, play))
+        per_seed.append(versus_random(run.trainer, params, jax.random.PRNGKey(10_000 + s),
+                                      episodes, play))
     out = {}
     for name in per_seed[0]:
         vals = np.array([p[name]["team0_return_mean"] for p in per_seed])

@@ -232,6 +232,20 @@ class PredatorPrey(TeamEnv):
         return state.replace(t=jnp.zeros_like(state.t))
 
     @property
+    def entity_layout(self):
+        """Per-agent observation blocks (name, count, features) for attention networks:
+        the agent itself, the other agents, the obstacles."""
+        na, feat = self.num_agents, self.obs_dim // self.num_entities
+        return (("self", 1, feat), ("agents", na - 1, feat),
+                ("obstacles", self.num_entities - na, feat))
+
+    @property
+    def global_layout(self):
+        """Global-state blocks for attention critics: every agent, then the obstacles."""
+        na, feat = self.num_agents, self.obs_dim // self.num_entities
+        return (("agents", na, feat), ("obstacles", self.num_entities - na, feat))
+
+    @property
     def reward_bounds(self) -> tuple[float, float]:
         """Least and greatest team-0 (predator) reward of one step."""
         cfg = self.cfg

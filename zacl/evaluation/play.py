@@ -6,27 +6,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zacl.envs.base import TeamEnv
-from zacl.networks import Actor
 
-
-def make_play(env: TeamEnv, hidden, episodes: int):
+def make_play(trainer, episodes: int):
     """A jitted ``play(key, actor_params, use_policy) -> per-episode team returns (E, 2)``.
 
-    ``actor_params`` is a tuple of the two teams' actor parameters; ``use_policy`` (2,) bool
-    says per team whether it acts with its policy (sampled) or uniformly at random.
-    Episodes start from the env's default distribution and run to the end of the horizon
-    (or termination).
+    ``actor_params`` is a tuple of the two teams' actor parameters (``trainer``'s networks);
+    ``use_policy`` (2,) bool says per team whether it acts with its policy (sampled) or
+    uniformly at random. Episodes start from the env's default distribution and run to the
+    end of the horizon (or termination).
     """
-    actors = [Actor(env.obs_dim, n, env.num_actions, hidden) for n in env.team_sizes]
+    from zacl.learner.mappo import sample_heads
+
+    env = trainer.env
 
     def act(key, actor_params, use_policy, obs):
         out = []
         for i, sl in enumerate(env.team_slices):
             k1, k2 = jax.random.split(jax.random.fold_in(key, i))
-            logits = actors[i].logits(actor_params[i], obs[:, sl])
-            pol = jax.random.categorical(k1, logits)
-            rnd = jax.random.randint(k2, pol.shape, 0, env.num_actions)
+            logits = trainer.actors[i].logits(actor_params[i], obs[:, sl])
+            pol = sample_heads(k1, logits, trainer.dims)
+            rnd = jax.vmap(env.random_actions)(jax.random.split(k2, obs.shape[0]))[:, sl]
             out.append(jnp.where(use_policy[i], pol, rnd))
         return jnp.concatenate(out, axis=1)
 
@@ -52,13 +51,12 @@ def make_play(env: TeamEnv, hidden, episodes: int):
     return jax.jit(play)
 
 
-def versus_random(env: TeamEnv, hidden, actor_params, key, episodes: int = 1000,
-                  play=None) -> dict:
+def versus_random(trainer, actor_params, key, episodes: int = 1000, play=None) -> dict:
     """Team-0 returns for trained-vs-random, random-vs-random and random-vs-trained play.
 
-    Pass ``play = make_play(env, hidden, episodes)`` to reuse one compiled player.
+    Pass ``play = make_play(trainer, episodes)`` to reuse one compiled player.
     """
-    play = play or make_play(env, hidden, episodes)
+    play = play or make_play(trainer, episodes)
     out = {}
     for name, use in (("trained_vs_random", (True, False)), ("random_vs_random", (False, False)),
                       ("random_vs_trained", (False, True))):

@@ -123,7 +123,29 @@ def make_actor(env: TeamEnv, n_agents: int, cfg: TrainConfig):
     """The actor network of one team of ``n_agents`` for ``env`` and ``cfg``."""
     dims = tuple(env.action_dims)
     out = dims[0] if len(dims) == 1 else dims
+    if cfg.network == "attention":
+        from zacl.networks import EntityActor
+
+        layout = getattr(env, "entity_layout", None)
+        if layout is None:
+            raise ConfigError("--set network", f"{env.name} declares no entity_layout for the "
+                              "attention network (use network=mlp)")
+        return EntityActor(env.obs_dim, n_agents, out, cfg.hidden, layout, embed=cfg.embed,
+                           heads=cfg.heads, blocks=cfg.attn_blocks)
     return Actor(env.obs_dim, n_agents, out, cfg.hidden)
+
+
+def make_critic(env: TeamEnv, cfg: TrainConfig):
+    """The critic ensemble (``cfg.ensemble`` members) on ``env``'s global state. With the
+    attention network it reads the env's ``global_layout`` (an MLP if there is none)."""
+    m = cfg.resolved().ensemble
+    layout = getattr(env, "global_layout", None)
+    if cfg.network == "attention" and layout is not None:
+        from zacl.networks import EntityCriticEnsemble
+
+        return EntityCriticEnsemble(env.global_dim, m, cfg.hidden, layout, embed=cfg.embed,
+                                    heads=cfg.heads, blocks=cfg.attn_blocks)
+    return CriticEnsemble(env.global_dim, m, cfg.hidden)
 
 
 class Trainer:
@@ -144,7 +166,7 @@ class Trainer:
         self.scheme = SCHEMES[cfg.algo]
         self.frozen = frozen
         self.actors = [make_actor(env, n, cfg) for n in env.team_sizes]
-        self.critic = CriticEnsemble(env.global_dim, self.m, cfg.hidden)
+        self.critic = make_critic(env, cfg)
         self.tx = optax.chain(
             optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr, eps=cfg.adam_eps)
         )
