@@ -204,7 +204,10 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
     exploits: list[tuple[str, dict, str]] = []  # (path, data, colour)
     if exploit is None:
         for run, color in zip(runs, colors, strict=True):
-            exploits += [(p, _load_exploit(p), color) for p in _find_exploits(run.dir)]
+            for p in _find_exploits(run.dir):  # labelled with the run they measure
+                data = _load_exploit(p)
+                data.setdefault("label", run.label)
+                exploits.append((p, data, color))
     else:
         for i, p in enumerate(exploit):
             owner = [c for r, c in zip(runs, colors, strict=True)
