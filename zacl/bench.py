@@ -1,12 +1,14 @@
 """``zacl bench``: environment and training throughput on this machine.
 
 - Raw env steps/s: ``jit(scan(vmap(env.step)))`` over 200 steps with uniformly random
-  actions (inverse-CDF, one uniform per agent), at batch 64, 1024 and 4096. Automatic
+  actions (``env.random_actions``: one uniform per agent and head), at the env's
+  ``bench_batches`` (default 64, 1024 and 4096; hide-and-seek 256, 1024, 4096). Automatic
   resets go to a supplied pool of initial states (drawn once, as a curriculum would supply
   them); a second figure at the largest batch also draws a fresh rho_0 state per env and
   step.
-- Training env steps/s for ``mappo`` and ``zacl`` with the paper's settings (100 envs,
-  horizon 80, 4 epochs, 2 minibatches, m = 3 for ZACL), one seed, compilation timed apart.
+- Training env steps/s for ``mappo`` and ``zacl`` with the env's default settings
+  (``TrainConfig.for_env``: for predator-prey the paper's Table 2, 100 envs, horizon 80,
+  4 epochs, 2 minibatches, m = 3 for ZACL), one seed, compilation timed apart.
 - Peak resident memory of the process.
 
 These are measurements, not tests: nothing here asserts a speed.
@@ -49,8 +51,7 @@ def env_steps_per_second(env, batch: int, steps: int = 200, fresh_resets: bool =
         def body(carry, k):
             state, acc = carry
             ka, kr, ke = jax.random.split(k, 3)
-            u = jax.random.uniform(ka, (batch, env.num_agents))
-            actions = jnp.minimum((u * env.num_actions).astype(jnp.int32), env.num_actions - 1)
+            actions = jax.vmap(env.random_actions)(jax.random.split(ka, batch))
             resets = vsample(jax.random.split(kr, batch)) if fresh_resets else pool
             res = vstep(jax.random.split(ke, batch), state, actions, resets)
             return (res.state, acc + res.reward[:, 0].sum() + res.obs[:, 0, 0].sum()), None
@@ -64,7 +65,7 @@ def env_steps_per_second(env, batch: int, steps: int = 200, fresh_resets: bool =
 
 def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2):
     env = make(env_name)
-    tr = Trainer(env, TrainConfig(env=env_name, algo=algo))
+    tr = Trainer(env, TrainConfig.for_env(env_name, algo))
     ts = tr.init(jax.random.PRNGKey(0))
     fn = jax.jit(lambda s: tr.iterate_many(s, iters))
     t = time.perf_counter()
@@ -81,10 +82,12 @@ def run_bench(env_name: str = "predator-prey", quick: bool = False) -> dict:
     rep = 1 if quick else 3
     out = {"env": env_name, "jax": jax.__version__, "devices": [str(d) for d in jax.devices()],
            "env_sps": {}, "train": {}}
-    for b in (64, 1024, 4096):
+    batches = tuple(getattr(env, "bench_batches", (64, 1024, 4096)))
+    for b in batches:
         out["env_sps"][str(b)] = env_steps_per_second(env, b, repeats=rep)
-    out["env_sps_fresh_resets_4096"] = env_steps_per_second(env, 4096, fresh_resets=True,
-                                                            repeats=rep)
+    out["env_sps_fresh_resets_max"] = env_steps_per_second(env, max(batches),
+                                                           fresh_resets=True, repeats=rep)
+    out["fresh_resets_batch"] = max(batches)
     for algo in ("mappo", "zacl"):
         out["train"][algo] = train_steps_per_second(env_name, algo, iters=3 if quick else 10,
                                                     repeats=1 if quick else 2)
@@ -98,10 +101,10 @@ def format_bench(r: dict) -> str:
              "raw env steps/s (random actions, auto-reset to a supplied pool):"]
     for b, v in r["env_sps"].items():
         lines.append(f"  batch {b:>5}: {v / 1e6:7.2f} M")
-    lines.append(f"  batch  4096 with a fresh rho_0 draw per step: "
-                 f"{r['env_sps_fresh_resets_4096'] / 1e6:.2f} M")
-    lines.append("training env steps/s (paper settings: 100 envs x 80 steps, 4 epochs, "
-                 "2 minibatches; compile apart):")
+    lines.append(f"  batch {r['fresh_resets_batch']:>5} with a fresh rho_0 draw per step: "
+                 f"{r['env_sps_fresh_resets_max'] / 1e6:.2f} M")
+    lines.append("training env steps/s (the env's default settings, e.g. predator-prey: "
+                 "100 envs x 80 steps, 4 epochs, 2 minibatches; compile apart):")
     for algo, t in r["train"].items():
         lines.append(f"  {algo:<6} {t['sps']:10,.0f}   (compile {t['compile_s']:.1f} s)")
     lines.append(f"  zacl / mappo throughput: {r['zacl_over_mappo']:.2f}")

@@ -59,6 +59,7 @@ class TrainConfig:
     rescore: str = "latest"  # latest | running_average | stale
     max_insert: int = 256  # candidates accepted per iteration at most
     score_floor: float = 1e-8
+    prior_states: int = 0  # easy-task prior: seed the buffer with this many env.easy states
     # zero-sum schemes (SPEC 3)
     groups: int = 5  # opponent groups per learning team (fsp, pfsp, psro, exploit)
     pool_size: int = 20  # snapshots kept per team (fsp, pfsp)
@@ -139,6 +140,7 @@ KEY_HELP = {
     "rescore": "stored scores each iteration: latest | running_average | stale",
     "max_insert": "most candidates accepted into the buffer per iteration",
     "score_floor": "added to every score when sampling from the buffer",
+    "prior_states": "seed the buffer with this many easy states (env.easy_initial_state)",
     "groups": "opponent groups per learning team (fsp, pfsp, psro, exploit)",
     "pool_size": "past snapshots kept per team (fsp, pfsp)",
     "pool_kind": "fsp/pfsp pool: ring (the latest pool_size) | reservoir (uniform history)",
@@ -262,6 +264,8 @@ def validate(cfg: TrainConfig) -> None:
                  "score_floor"):
         if getattr(cfg, name) <= 0:
             raise ConfigError(f"--set {name}", f"must be > 0, got {getattr(cfg, name)}")
+    if cfg.prior_states < 0:
+        raise ConfigError("--set prior_states", f"must be >= 0, got {cfg.prior_states}")
     if cfg.network not in ("mlp", "attention"):
         raise ConfigError("--set network", f"must be mlp or attention, got {cfg.network!r}")
     if cfg.embed < 1 or cfg.heads < 1 or cfg.embed % cfg.heads or cfg.attn_blocks < 0:

@@ -275,6 +275,14 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
             "iteration": it, "env_steps": it * spi + extra(),
             "wall_s": wall_before + time.perf_counter() - start})
 
+    from zacl.evaluation.phases import detector_for
+
+    phases = detector_for(run.env)
+    if phases is not None and resume:  # rebuild the detector from the kept log
+        with open(run.path(METRICS_FILE)) as f:
+            for line in f:
+                if line.strip():
+                    phases.update(json.loads(line))
     _write_atomic(run.path(CONFIG_FILE), json.dumps(run.config_record(), indent=2))
     if not resume:
         save()  # iteration 0: the directory is a resumable run from the start
@@ -310,6 +318,8 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
                                                  jax.random.PRNGKey(run.cfg.seed * 7919 + gen))
                     wall = wall_before + time.perf_counter() - start
                     rec = _log_record(run, it, metrics, wall, dt, k * spi * run.seeds, extra())
+                    if phases is not None:
+                        rec.update(phases.update(rec))
                     mf.write(json.dumps(rec) + "\n")
                     mf.flush()
                     if writer is not None:

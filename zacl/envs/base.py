@@ -116,8 +116,10 @@ class TeamEnv(abc.ABC):
     def random_actions(self, key: jax.Array) -> jax.Array:
         """Uniformly random actions for one environment, shaped as ``step_env`` takes them."""
         dims = self.action_dims
+        # one uniform per head and a floor: cheaper than randint or Gumbel sampling on CPU
         if len(dims) == 1:
-            return jax.random.randint(key, (self.num_agents,), 0, dims[0])
+            u = jax.random.uniform(key, (self.num_agents,))
+            return jnp.minimum((u * dims[0]).astype(jnp.int32), dims[0] - 1)
         u = jax.random.uniform(key, (self.num_agents, len(dims)))
         hi = jnp.asarray(dims, jnp.int32)
         return jnp.minimum((u * hi).astype(jnp.int32), hi - 1)

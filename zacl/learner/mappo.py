@@ -240,6 +240,8 @@ class Trainer:
         if cfg.curriculum:
             example = env.sample_initial_state(keys[3])
             buffer = cbuf.init_buffer(example, env.state_vector_dim, cfg.capacity)
+            if cfg.prior_states:
+                buffer = self.seed_buffer(buffer, keys[5])
         pools = tuple(zpool.init_pool(actor_params[i], self.pool_cap[i])
                       if self.pool_mode[i] else None for i in range(2))
         return TrainState(
@@ -535,6 +537,22 @@ class Trainer:
         return ts, metrics, raw_scores
 
     # ---- curriculum -----------------------------------------------------------------------
+    def seed_buffer(self, buffer, key):
+        """The easy-task prior (VACL): offer ``prior_states`` draws of the env's
+        ``easy_initial_state`` to the empty buffer, each with score 1 (the distance test
+        applies), so early episodes start from easy configurations."""
+        env, cfg = self.env, self.cfg
+        easy = getattr(env, "easy_initial_state", None)
+        if easy is None:
+            raise ConfigError("--set prior_states", f"{env.name} has no easy_initial_state")
+        n = cfg.prior_states
+        k_draw, k_ins = jax.random.split(key)
+        states = jax.vmap(easy)(jax.random.split(k_draw, n))
+        vecs = jax.vmap(env.state_vector)(states)
+        buffer, _ = cbuf.insert(buffer, k_ins, states, vecs, jnp.ones((n,), jnp.float32),
+                                cfg.delta, n)
+        return buffer
+
     def variance_scores(self, ts: TrainState, glob):
         """ZACL's score of states with global inputs ``glob`` (..., global_dim)."""
         per_team = jnp.stack([

@@ -1,0 +1,45 @@
+"""The hide-and-seek phase detector on hand-built log records."""
+
+from zacl.evaluation.phases import PHASES, PhaseDetector
+
+
+def _rec(step, hider, prep_move=0.0, sealed=0.0, seen_high=0.0, ramp_move=0.0, locked=0.0):
+    return {"env_steps": step, "hider_return": hider, "seeker_return": -hider,
+            "ep/box_max_move_prep": prep_move, "ep/ramp_max_move_prep": ramp_move,
+            "ep/door_sealed_prep": sealed, "ep/seen_from_height": seen_high,
+            "ep/ramp_locked_by_hiders_prep": locked}
+
+
+def _feed(det, recs):
+    return [det.update(r) for r in recs]
+
+
+def test_the_four_phases_in_order_with_their_steps():
+    det = PhaseDetector(window=2)
+    recs = ([_rec(s, -20) for s in (1, 2, 3)]  # seekers win, objects idle
+            + [_rec(s, 30, prep_move=2.0, sealed=0.9) for s in (4, 5, 6)]  # fort
+            + [_rec(s, -10, prep_move=2.0, sealed=0.9, seen_high=0.6) for s in (7, 8, 9)]
+            + [_rec(s, 25, prep_move=2.0, sealed=0.9, ramp_move=1.5, locked=0.8)
+               for s in (10, 11, 12)])
+    out = _feed(det, recs)
+    # window 2: a phase is marked when the two-record average first meets its condition
+    assert [o["phase/current"] for o in out] == [0, 1, 1, 1, 2, 2, 3, 3, 3, 4, 4, 4]
+    assert det.reached == {"running_and_chasing": 2, "fort_building": 5, "ramp_use": 7,
+                           "ramp_defense": 10}
+    assert out[-1]["phase/ramp_use_step"] == 7 and len(PHASES) == 4
+
+
+def test_no_phase_skips_the_one_before():
+    det = PhaseDetector(window=2)
+    # doors sealed and hiders winning from the start: not running-and-chasing first
+    out = _feed(det, [_rec(s, 30, prep_move=2.0, sealed=1.0) for s in range(1, 6)])
+    assert out[-1]["phase/current"] == 0 and det.reached == {}
+
+
+def test_ramp_use_needs_the_seeker_return_to_rise_again():
+    det = PhaseDetector(window=1)
+    _feed(det, [_rec(1, -20), _rec(2, -20), _rec(3, 30, 2.0, 0.9), _rec(4, 30, 2.0, 0.9)])
+    assert det.current == 2
+    # seen from height, but the seeker keeps losing as much as before
+    _feed(det, [_rec(s, 30, 2.0, 0.9, seen_high=0.8) for s in (5, 6, 7)])
+    assert det.current == 2
