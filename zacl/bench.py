@@ -21,7 +21,6 @@ import resource
 import time
 
 import jax
-import jax.numpy as jnp
 
 from zacl.config import TrainConfig
 from zacl.envs import make
