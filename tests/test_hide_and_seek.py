@@ -475,3 +475,22 @@ def test_ramp_use_task():
     s = env.sample_initial_state(jax.random.PRNGKey(0))
     assert s.agent_pos[0, 0] > physics.ROOM_X0 and s.agent_pos[0, 1] < physics.ROOM_Y1
     assert bool(jnp.all(env.seen_matrix(s) == False))  # noqa: E712
+
+
+def test_render_frames_and_gif(tmp_path):
+    from zacl.envs.hide_and_seek.render import render_frames, save_gif
+
+    env = _env()
+    s = scene(env, [(4.6, 1.5), (4.3, 2.4), (1.9, 1.5)], objs=[(3.1, 0.8), (2.79, 1.5)],
+              door=(physics.WALL_C, 0.8), obj_angles=[0.3, 0.0], locks=[0, -1])
+    frames = render_frames(env, [s, s.replace(agent_z=jnp.array([0.0, 0.0, 0.45]))])
+    assert len(frames) == 2
+    for f in frames:
+        assert f.dtype == np.uint8 and f.ndim == 3 and f.shape[2] == 3
+    f = frames[0].astype(int)
+    blue = (f[..., 2] > 200) & (f[..., 0] < 80)
+    red = (f[..., 0] > 200) & (f[..., 1] < 80)
+    assert blue.sum() > 100 and red.sum() > 50  # hiders and the seeker are drawn
+    assert not np.array_equal(frames[0], frames[1])  # the height label
+    save_gif(frames, tmp_path / "ep.gif", fps=5)
+    assert (tmp_path / "ep.gif").stat().st_size > 0
