@@ -360,7 +360,7 @@ class Trainer:
 
         info_spec = jax.eval_shape(
             lambda s, a: env.step_env(jax.random.PRNGKey(0), s, a)[4],
-            jax.tree.map(lambda x: x[0], ts.env_state), jnp.zeros(env.num_agents, jnp.int32))
+            jax.tree.map(lambda x: x[0], ts.env_state), env.random_actions(jax.random.PRNGKey(0)))
         # Episodes that start now draw their initial state from the buffer as it is after
         # the last update (Alg. 1: s_0 ~ Q, then roll out, train, update Q).
         k0, key = jax.random.split(key)

@@ -160,6 +160,19 @@ class HideAndSeek(TeamEnv):
 
     team_names = ("hider", "seeker")
     num_actions = 11  # the largest head; the learner uses ``action_dims``
+    bench_batches = (256, 1024, 4096)
+    #: Training defaults: the paper's Table 3 where it fits one machine (lr 3e-4, gamma
+    #: 0.998, lambda 0.95, grad clip 5, Adam eps 1e-5, entropy 0.01, PPO clip 0.2, 4
+    #: epochs, embedding 128, MLP 256, P_exp 0.7, m 3, delta 2.0, K 10000), with the
+    #: entity-attention network. Not the paper's: 128 parallel envs and 4 minibatches
+    #: instead of 57,600-chunk minibatches, no LSTM (feed-forward), no weight decay.
+    config_defaults = {
+        "network": "attention", "embed": 128, "heads": 4, "hidden": (256,),
+        "lr": 3e-4, "gamma": 0.998, "gae_lambda": 0.95, "max_grad_norm": 5.0,
+        "adam_eps": 1e-5, "entropy_coef": 0.01, "clip_eps": 0.2, "epochs": 4,
+        "num_envs": 128, "minibatches": 4, "p_exp": 0.7, "delta": 2.0, "capacity": 10000,
+        "huber_delta": 10.0,
+    }
 
     def __init__(self, name: str = "hide-and-seek", **kwargs):
         cfg = HideAndSeekConfig(**_typed_kwargs(kwargs))
@@ -220,6 +233,24 @@ class HideAndSeek(TeamEnv):
     @property
     def action_dims(self) -> tuple[int, ...]:
         return (11, 11, 11, 2, 2)
+
+    @property
+    def global_layout(self):
+        """Blocks of ``global_state`` for attention critics: agents, boxes, ramps, globals."""
+        cfg = self.cfg
+        blocks = [("agents", self.num_agents, self.nf)]
+        if cfg.num_boxes:
+            blocks.append(("boxes", cfg.num_boxes, self.ng))
+        if cfg.num_ramps:
+            blocks.append(("ramps", cfg.num_ramps, self.ng))
+        blocks.append(("globals", 1, self.nhf))
+        return tuple(blocks)
+
+    @property
+    def reward_bounds(self) -> tuple[float, float]:
+        """Least and greatest hider-team reward of one step."""
+        r = self.cfg.reward_scale
+        return (-r, r) if self.cfg.reward_mode == "hide_and_seek" else (-r, 0.0)
 
     # ---- building states ----------------------------------------------------------------
     def _blank(self, agent_pos, agent_angle, obj_pos, obj_angle, door_pos):
