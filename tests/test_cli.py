@@ -117,3 +117,59 @@ def test_every_config_key_is_explained():
 
     settable = {f.name for f in dataclasses.fields(TrainConfig)} - {"env", "env_kwargs", "algo"}
     assert settable == set(KEY_HELP)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A real (tiny) self-play run on the one-step biased RPS game."""
+    d = tmp_path_factory.mktemp("cli") / "rps"
+    code = main(["train", "biased-rps", "--algo", "selfplay", "--steps", "2000", "--out", str(d),
+                 "--no-progress", "--no-eval", "--set", "num_envs=100"])
+    assert code == 0
+    return d
+
+
+@pytest.mark.parametrize("extra, option", [
+    (["--team", "wolf"], "--team"),
+    (["--team", "column", "--policy", "mixture"], "--policy"),
+    (["--team", "column", "--episodes", "10"], "--episodes"),
+])
+def test_exploit_bad_input(tiny_run, extra, option, capsys, tmp_path):
+    out = tmp_path / "ex"
+    code, _, err = run_cli(["exploit", str(tiny_run), "--out", str(out), *extra], capsys)
+    assert code == 2 and option in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_commands_refuse_a_directory_that_is_not_a_run(capsys, tmp_path):
+    for argv, option in ((["exploit", str(tmp_path), "--team", "prey", "--out",
+                           str(tmp_path / "x")], "RUN_DIR"),
+                         (["plot", str(tmp_path), "--out", str(tmp_path / "p.png")], "RUN_DIR"),
+                         (["render", str(tmp_path), "--out", str(tmp_path / "r.gif")],
+                          "RUN_DIR")):
+        code, _, err = run_cli(argv, capsys)
+        assert code == 2 and option in err and len(err.strip().splitlines()) == 1, err
+    assert os.listdir(tmp_path) == []
+
+
+def test_table1_unknown_method(capsys, tmp_path):
+    code, _, err = run_cli(["table1", "--methods", "zacl,alphazero", "--out", str(tmp_path / "t")],
+                           capsys)
+    assert code == 2 and "alphazero" in err
+    assert not (tmp_path / "t").exists()
+
+
+def test_exploit_and_plot_of_a_real_run(tiny_run, capsys, tmp_path):
+    import json
+
+    out = tmp_path / "ex"
+    code, stdout, _ = run_cli(["exploit", str(tiny_run), "--team", "column", "--steps",
+                               "20000", "--out", str(out), "--no-progress"], capsys)
+    assert code == 0, stdout
+    res = json.loads((out / "exploit.json").read_text())
+    for key in ("br_return_mean", "br_return_std", "still_improving", "curve", "frozen_policy"):
+        assert key in res
+    assert res["br_team"] == "row" and res["episodes_per_seed"] == 1000
+    png = tmp_path / "p.png"
+    code, _, _ = run_cli(["plot", str(tiny_run), str(out), "--out", str(png)], capsys)
+    assert code == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
