@@ -399,3 +399,42 @@ def test_attention_network_trains_in_the_learner():
                          ts1.actor_params)
     assert max(jax.tree.leaves(moved)) > 0
     assert np.isfinite(float(metrics["predator/value_loss"]))
+
+
+class _TwoHeadGame:
+    """A one-step game with two action heads per agent: (3 moves, 2 bets)."""
+
+    @staticmethod
+    def make():
+        from zacl.envs.games.matrix import RPS
+        from zacl.envs.games.matrix_env import MatrixGameEnv
+
+        class TwoHead(MatrixGameEnv):
+            @property
+            def action_dims(self):
+                return (3, 2)
+
+            def step_env(self, key, state, actions):
+                a = jnp.asarray(actions)  # (2 agents, 2 heads)
+                nxt, r, term, trunc, info = super().step_env(key, state, a[:, 0])
+                bet = 1.0 + a[0, 1] + a[1, 1]  # both bets raise the stakes
+                return nxt, r * bet, term, trunc, info
+
+        return TwoHead(RPS, name="two-head-rps")
+
+
+def test_multi_head_actions_learn_and_sum_log_probs():
+    from zacl.learner.mappo import logp_heads, sample_heads
+
+    env = _TwoHeadGame.make()
+    logits = jnp.array([[0.0, 1.0, 2.0, 0.5, -0.5]])
+    acts = sample_heads(jax.random.PRNGKey(0), logits, (3, 2))
+    assert acts.shape == (1, 2) and 0 <= int(acts[0, 0]) < 3 and 0 <= int(acts[0, 1]) < 2
+    lp, ent = logp_heads(logits, jnp.array([[2, 0]]), (3, 2))
+    want = jax.nn.log_softmax(logits[0, :3])[2] + jax.nn.log_softmax(logits[0, 3:])[0]
+    np.testing.assert_allclose(lp[0], want, rtol=1e-6)
+    for algo in ("selfplay", "fsp"):
+        tr = Trainer(env, TrainConfig(env="two-head-rps", algo=algo, num_envs=20, groups=2))
+        ts, metrics = jax.jit(tr.iterate)(tr.init(jax.random.PRNGKey(1)))
+        assert tr.actors[0].net.out == 5  # logits of both heads, concatenated
+        assert np.isfinite(float(metrics["row/policy_loss"]))
