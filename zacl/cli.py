@@ -220,6 +220,12 @@ def _train(args) -> int:
                     raise
                 raise RunDirError(f"--resume: {args.resume}/config.json is not a valid zacl "
                                   f"config ({e})") from None
+            if run.generations and args.steps is not None:
+                with open(run.path("config.json")) as f:
+                    planned = json.load(f)["total_steps"]
+                if args.steps != planned:
+                    raise ConfigError("--steps", f"a psro run's generations are fixed by its "
+                                      f"budget ({planned:,} steps); resume it without --steps")
             resume = True
         else:
             if not args.env:
