@@ -76,7 +76,10 @@ def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: i
             "steps_per_call": iters * tr.steps_per_iteration}
 
 
-def run_bench(env_name: str = "predator-prey", quick: bool = False) -> dict:
+def run_bench(env_name: str = "predator-prey", quick: bool = False, log=None) -> dict:
+    """All figures as a dict; ``log`` (e.g. ``print``) also gets each one as it is measured,
+    so a long benchmark (hide-and-seek's attention networks) shows progress."""
+    log = log or (lambda *a: None)
     env = make(env_name)
     rep = 1 if quick else 3
     out = {"env": env_name, "jax": jax.__version__, "devices": [str(d) for d in jax.devices()],
@@ -84,12 +87,14 @@ def run_bench(env_name: str = "predator-prey", quick: bool = False) -> dict:
     batches = tuple(getattr(env, "bench_batches", (64, 1024, 4096)))
     for b in batches:
         out["env_sps"][str(b)] = env_steps_per_second(env, b, repeats=rep)
+        log(f"  env steps/s at batch {b}: {out['env_sps'][str(b)]:,.0f}")
     out["env_sps_fresh_resets_max"] = env_steps_per_second(env, max(batches),
                                                            fresh_resets=True, repeats=rep)
     out["fresh_resets_batch"] = max(batches)
     for algo in ("mappo", "zacl"):
         out["train"][algo] = train_steps_per_second(env_name, algo, iters=3 if quick else 10,
                                                     repeats=1 if quick else 2)
+        log(f"  {algo} training env steps/s: {out['train'][algo]['sps']:,.0f}")
     out["zacl_over_mappo"] = out["train"]["zacl"]["sps"] / out["train"]["mappo"]["sps"]
     out["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     return out
@@ -120,6 +125,10 @@ def main(args) -> int:
         print(f"zacl bench: error: --env: unknown env {args.env!r} (registered: "
               f"{', '.join(registered())})", file=sys.stderr)
         return 2
-    r = run_bench(args.env, quick=args.quick)
+    if not args.json:
+        print(f"zacl bench: measuring {args.env} (figures as they come, summary at the end)",
+              flush=True)
+    r = run_bench(args.env, quick=args.quick,
+                  log=None if args.json else (lambda m: print(m, flush=True)))
     print(json.dumps(r, indent=2) if args.json else format_bench(r))
     return 0
