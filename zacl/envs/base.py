@@ -192,3 +192,32 @@ def check_state_shapes(env: TeamEnv, state: State) -> None:
         if jnp.issubdtype(want.dtype, jnp.floating) and not isinstance(leaf, jax.core.Tracer):
             if not np.all(np.isfinite(np.asarray(leaf))):
                 raise InvalidStateError(f"{env.name}: state field {path} holds NaN or inf")
+
+
+def typed_kwargs(config_cls, kwargs: dict, what: str) -> dict:
+    """Check env parameters against the dataclass ``config_cls``'s field types (an integral
+    float counts as an int, so ``horizon=1e2`` works and ``horizon=80.5`` is refused);
+    ``what`` names the game in the errors."""
+    import dataclasses
+
+    fields = {f.name: f for f in dataclasses.fields(config_cls)}
+    out = {}
+    for key, value in kwargs.items():
+        if key not in fields:
+            raise ValueError(f"unknown {what} parameter {key!r} (known: {', '.join(fields)})")
+        want = type(fields[key].default)
+        if want is bool:
+            ok = isinstance(value, bool | np.bool_)
+        elif want is int:
+            ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
+            if isinstance(value, float) and value.is_integer():
+                value, ok = int(value), True
+        elif want is float:
+            ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+            value = float(value) if ok else value
+        else:
+            ok = isinstance(value, want)
+        if not ok:
+            raise ValueError(f"{what} parameter {key} must be {want.__name__}, got {value!r}")
+        out[key] = value
+    return out

@@ -22,7 +22,6 @@ one-hot (predator, prey, obstacle), so ``obs_dim = 7 * num_entities``.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import jax
@@ -30,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes
+from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes, typed_kwargs
 
 # Discrete actions: idle, -x, +x, -y, +y (MPE's order).
 ACTION_DIRECTIONS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.float32)
@@ -68,30 +67,7 @@ class PredatorPreyConfig:
 
 
 def _typed_kwargs(kwargs: dict) -> dict:
-    """Check parameters against the config's field types (an integral float counts as int)."""
-    fields = {f.name: f for f in dataclasses.fields(PredatorPreyConfig)}
-    out = {}
-    for key, value in kwargs.items():
-        if key not in fields:
-            raise ValueError(f"unknown predator-prey parameter {key!r} "
-                             f"(known: {', '.join(fields)})")
-        want = type(fields[key].default)
-        if want is bool:
-            ok = isinstance(value, bool | np.bool_)
-        elif want is int:
-            ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
-            if isinstance(value, float) and value.is_integer():
-                value, ok = int(value), True
-        elif want is float:
-            ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
-            value = float(value) if ok else value
-        else:
-            ok = isinstance(value, want)
-        if not ok:
-            raise ValueError(f"predator-prey parameter {key} must be {want.__name__}, "
-                             f"got {value!r}")
-        out[key] = value
-    return out
+    return typed_kwargs(PredatorPreyConfig, kwargs, "predator-prey")
 
 
 class PredatorPrey(TeamEnv):

@@ -12,7 +12,6 @@ an object your team locked unlocks it, as Baker's ``all_lock_team_specific``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -21,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes
+from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes, typed_kwargs
 from zacl.envs.hide_and_seek import physics as ph
 from zacl.envs.hide_and_seek import vision as vi
 
@@ -114,29 +113,7 @@ class HideAndSeekConfig:
 
 
 def _typed_kwargs(kwargs: dict) -> dict:
-    fields = {f.name: f for f in dataclasses.fields(HideAndSeekConfig)}
-    out = {}
-    for key, value in kwargs.items():
-        if key not in fields:
-            raise ValueError(f"unknown hide-and-seek parameter {key!r} "
-                             f"(known: {', '.join(fields)})")
-        want = type(fields[key].default)
-        if want is bool:
-            ok = isinstance(value, bool | np.bool_)
-        elif want is int:
-            ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
-            if isinstance(value, float) and value.is_integer():
-                value, ok = int(value), True
-        elif want is float:
-            ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
-            value = float(value) if ok else value
-        else:
-            ok = isinstance(value, want)
-        if not ok:
-            raise ValueError(f"hide-and-seek parameter {key} must be {want.__name__}, "
-                             f"got {value!r}")
-        out[key] = value
-    return out
+    return typed_kwargs(HideAndSeekConfig, kwargs, "hide-and-seek")
 
 
 def _rot(cs, sn, x, y):
