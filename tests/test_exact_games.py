@@ -424,3 +424,82 @@ def test_matrix_exploitability_reuses_matrix_module():
     x = np.array([0.2, 0.5, 0.3])
     y = np.array([0.6, 0.1, 0.3])
     assert exact_exploitability_matrix(RPS, x, y) == exploitability(RPS, x, y)
+
+
+# ---- best responses to episode-level mixtures ------------------------------------------------
+def _history_best_response(m, tables, weights, team):
+    """Exact best response to an episode-level mixture by enumerating every history: the
+    responder's value at (t, s, unnormalised member weights u) is
+    max_a sum_b [ (u . pi(b|s)) r(s, a, b) + V(t + 1, s'(a, b), u * pi(b|s)) ]."""
+    pis = np.stack([m.joint(tb, team) for tb in tables])  # (M, h, S, B)
+    nxt, rew = (m.next_state, m.reward) if team == 1 else (
+        m.next_state.transpose(0, 2, 1), -m.reward.transpose(0, 2, 1))
+
+    def value(t, s, u):
+        if t == m.horizon:
+            return 0.0
+        best = -np.inf
+        for a in range(nxt.shape[1]):
+            tot = 0.0
+            for b in range(nxt.shape[2]):
+                ub = u * pis[:, t, s, b]
+                if ub.sum() > 0:
+                    tot += ub.sum() * rew[s, a, b] + value(t + 1, nxt[s, a, b], ub)
+            best = max(best, tot)
+        return best
+
+    w = np.asarray(weights, np.float64)
+    rho = m.initial_distribution
+    return sum(rho[s] * value(0, s, w) for s in np.nonzero(rho)[0])
+
+
+@pytest.mark.parametrize("team", [0, 1])
+def test_mixture_best_response_brackets_history_enumeration(team):
+    m = _model(height=1, width=3, num_predators=1, num_prey=1, horizon=3)
+    rng = np.random.default_rng(7 + team)
+    tables = [_random_tables(m, team, rng, 3.0) for _ in range(3)]
+    w = np.array([0.5, 0.3, 0.2])
+    exact = _history_best_response(m, tables, w, team)
+    r = m.mixture_best_response(tables, w, team, resolution=40)
+    assert r.lower <= exact + 1e-9 and exact <= r.upper + 1e-9, (r, exact)
+    assert r.gap < 0.01 * abs(exact) + 1e-6, (r, exact)
+    coarse = m.mixture_best_response(tables, w, team, resolution=4)
+    assert coarse.lower <= exact + 1e-9 and exact <= coarse.upper + 1e-9
+    # a history-dependent response beats the best response to the average policy ...
+    avg = sum(wi * m.joint(tb, team) for wi, tb in zip(w, tables, strict=True))
+    other = m.uniform(1 - team)
+    per_state = (m.evaluate(other, avg).br0 if team == 1 else m.evaluate(avg, other).br1)
+    assert exact >= per_state - 1e-9
+    # ... and is beaten by the clairvoyant one that knows the member
+    bound = sum(wi * (m.evaluate(other, tb).br0 if team == 1 else m.evaluate(tb, other).br1)
+                for wi, tb in zip(w, tables, strict=True))
+    assert exact <= bound + 1e-9
+
+
+def test_mixture_best_response_reduces_to_the_ordinary_one():
+    m = _model(horizon=4)
+    rng = np.random.default_rng(1)
+    a, b = _random_tables(m, 1, rng, 2.0), _random_tables(m, 1, rng, 2.0)
+    br = m.evaluate(m.uniform(0), a).br0
+    one = m.mixture_best_response([a, b], [1.0, 0.0], team=1)
+    same = m.mixture_best_response([a, a], [0.4, 0.6], team=1, resolution=5)
+    assert one.members == 1 and one.lower == pytest.approx(br) and one.upper == pytest.approx(br)
+    assert same.lower == pytest.approx(br) and same.upper == pytest.approx(br)
+    with pytest.raises(ValueError, match="weights"):
+        m.mixture_best_response([a, b], [1.0], team=1)
+
+
+def test_simplex_grid_interpolation():
+    from zacl.evaluation.exact import SimplexGrid
+
+    rng = np.random.default_rng(0)
+    for dims, res in ((2, 5), (3, 7), (4, 3)):
+        g = SimplexGrid(dims, res)
+        assert len(g) == len({tuple(c) for c in g.counts}) and np.all(g.counts.sum(1) == res)
+        x = np.concatenate([rng.dirichlet(np.ones(dims), 500), g.points])
+        idx, lam = g.interpolate(x)
+        assert np.all(lam >= -1e-12) and np.allclose(lam.sum(-1), 1)
+        assert np.allclose((lam[..., None] * g.points[idx]).sum(-2), x)
+        # only vertices of x's own cell: within 2 / res in every coordinate
+        near = np.abs(g.points[idx] - x[:, None]).max(-1)
+        assert np.all(np.where(lam > 1e-12, near, 0) <= 2 / res + 1e-9)

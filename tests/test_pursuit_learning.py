@@ -3,13 +3,17 @@
 
 - The approximate best-response pipeline (``zacl exploit``: MAPPO against a frozen team)
   reaches the exact best-response value within 5%.
-- FSP, PFSP and R-NaD lower the exact exploitability below that of the initial (near
+- FSP, PFSP, R-NaD and PSRO lower the exact exploitability below that of the initial (near
   uniform) policies. FSP's output is its pool's mixture: the test checks both its per-state
   average policy and an upper bound on the episode-level mixture's exploitability (each
   member best-responded to separately, weighted), which bounds the true value from above.
+  PSRO's output is its Nash mixture over a few members, scored by the belief-grid bounds of
+  :meth:`PursuitModel.mixture_best_response` (the best response may use the history).
 
-Measured on the 2-core VM (see the issue notes): naive self-play and PSRO (population 3)
-do *not* lower it at these budgets; they are not asserted here.
+Measured on the 2-core VM (see the issue notes): naive self-play does *not* lower it at
+these budgets, nor does PSRO with nearly deterministic best responses (entropy 0.01: 2.46
+with population 3, 2.38 with 6); with soft best responses (entropy 0.2) and population 6 it
+does. Only the latter is asserted.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ BASE = ["env.horizon=6", "iters_per_call=20", "checkpoint_every=100000"]
 FSP = ["adv_norm=off", "pool_size=300", "snapshot_every=5", "pool_kind=reservoir",
        "entropy_coef=0.3", "entropy_final=0.02", "entropy_anneal_iters=1600"]
 RNAD = ["num_envs=500", "lr=1e-4", "rnad_reg_every=100", "rnad_eta=0.5"]
+PSRO = ["psro_population=6", "entropy_coef=0.2"]
 
 
 def _run(tmp_path, algo, steps, extra=()):
@@ -119,3 +124,21 @@ def test_scheme_lowers_exact_exploitability(tmp_path, initial, algo, steps, extr
         br1 += w0[k] * model.evaluate(*policy_tables(
             run.env, _fn(run, 0, p), _fn(run, 1, lat[1]), model=model)).br1
     assert (br0 + br1) / 2 < res0.exploitability, ((br0 + br1) / 2, res0)
+
+
+def test_psro_mixture_lowers_exact_exploitability(tmp_path, initial):
+    model, res0 = initial
+    run, ts = _run(tmp_path, "psro", 1_000_000, PSRO)
+    tables, weights = [[], []], []
+    for i in range(2):
+        pool = jax.tree.map(lambda x: x[0], ts.pools[i])
+        weights.append(np.asarray(pool.weights, np.float64))
+        for k in range(len(weights[i])):
+            p = jax.tree.map(lambda x, k=k: x[k], pool.params)
+            fns = [_fn(run, 0, p if i == 0 else _latest(ts, 0)),
+                   _fn(run, 1, p if i == 1 else _latest(ts, 1))]
+            tables[i].append(policy_tables(run.env, *fns, model=model)[i])
+    assert weights[0][0] == 0 and weights[1][0] == 0  # the initial policy is not a member
+    lower, upper = model.mixture_exploitability(tables[0], weights[0], tables[1], weights[1])
+    assert lower <= upper + 1e-9
+    assert upper < res0.exploitability, (lower, upper, res0)

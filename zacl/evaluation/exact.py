@@ -38,6 +38,8 @@ identical stage matrices are solved once).
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -233,6 +235,101 @@ class PursuitModel:
         br1 = -float(rho @ self.values(probs0, probs1, best_response=1)[0])
         return ExactResult(value=value, br0=br0, br1=br1)
 
+    def mixture_best_response(self, tables, weights, team: int, resolution: int | None = None,
+                              init=None, chunk: int = 32) -> MixtureResponse:
+        """Best response of the other team to an *episode-level* mixture of ``team``'s
+        policies: member ``p`` (policy table ``tables[p]``) is drawn with probability
+        ``weights[p]`` once per episode and played throughout.
+
+        The responder sees the state and so every action the frozen team takes, and may
+        condition on the history: it faces a POMDP whose hidden state is the member, and its
+        belief over members is the sufficient statistic. The value ``V_t(s, b)`` is convex in
+        the belief ``b``; backward induction on a regular belief grid (resolution ``N``)
+        gives two bounds:
+
+        - ``upper``: the next-step value at an off-grid belief is replaced by its barycentric
+          interpolation between grid points, which by convexity is an upper bound, so the
+          recursion bounds every response from above;
+        - ``lower``: at every grid point the member-conditional values (alpha vectors) of the
+          chosen plan are carried, choosing at each off-grid belief the best plan among
+          the cell's vertices; these are the exact values of an actual response policy.
+
+        Both are in the responding team's own payoff (for ``team=1`` the predators' return,
+        for ``team=0`` the prey's, i.e. minus the predators'). One member gives the ordinary
+        best response (``lower == upper``). Members with zero weight are dropped. The
+        default resolution is the largest with at most 120 grid points.
+        """
+        w = np.asarray(weights, np.float64)
+        if w.ndim != 1 or len(w) != len(tables) or np.any(w < 0) or w.sum() <= 0:
+            raise ValueError("weights must be one non-negative weight per table")
+        keep = np.nonzero(w > 0)[0]
+        w = w[keep] / w[keep].sum()
+        pis = np.stack([self.joint(tables[i], team) for i in keep])  # (M, h, S, B)
+        m = len(keep)
+        if resolution is None:
+            resolution = 1
+            while m > 1 and math.comb(resolution + 1 + m - 1, m - 1) <= 120:
+                resolution += 1
+        grid = SimplexGrid(m, resolution)
+        if team == 1:
+            nxt, rew = self.next_state, self.reward  # (S, A, B): responder = team 0
+        else:
+            nxt = self.next_state.transpose(0, 2, 1)
+            rew = -self.reward.transpose(0, 2, 1)
+        s_n = self.num_states
+        up = np.zeros((s_n, len(grid)))  # U_{t+1}(s, grid point)
+        alpha = np.zeros((s_n, len(grid), m))  # member values of the lower-bound plans
+        for t in range(self.horizon - 1, -1, -1):
+            q = grid.points if t > 0 else w[None]
+            up, alpha = self._mixture_step(pis[:, t], q, nxt, rew, up, alpha, grid, chunk)
+        rho = self._rho(init)
+        return MixtureResponse(lower=float(rho @ (alpha[:, 0] @ w)), upper=float(rho @ up[:, 0]),
+                               members=m, resolution=resolution)
+
+    def mixture_exploitability(self, tables0, weights0, tables1, weights1,
+                               resolution: int | None = None) -> tuple[float, float]:
+        """Bounds ``(lower, upper)`` on the exploitability of a pair of episode-level
+        mixtures (each team draws one member per episode): ``(br0 + br1) / 2`` with both
+        best responses bounded by :meth:`mixture_best_response` (the pair's own value
+        cancels)."""
+        r0 = self.mixture_best_response(tables1, weights1, team=1, resolution=resolution)
+        r1 = self.mixture_best_response(tables0, weights0, team=0, resolution=resolution)
+        return (r0.lower + r1.lower) / 2, (r0.upper + r1.upper) / 2
+
+    @staticmethod
+    def _mixture_step(pi, q, nxt, rew, up_next, alpha_next, grid, chunk):
+        """One backward step at the query beliefs ``q (Q, M)`` for every state."""
+        s_n, _, nb = nxt.shape
+        m = q.shape[1]
+        up = np.zeros((s_n, len(q)))
+        alpha = np.zeros((s_n, len(q), m))
+        for lo in range(0, s_n, chunk):
+            sl = slice(lo, min(lo + chunk, s_n))
+            pi_s = pi[:, sl]  # (M, s, B)
+            joint = q[:, None, None, :] * np.moveaxis(pi_s, 0, -1)[None]  # (Q, s, B, M)
+            prob = joint.sum(-1)  # (Q, s, B) P(b | belief, s)
+            post = np.where(prob[..., None] > 0, joint / np.maximum(prob, 1e-300)[..., None],
+                            q[:, None, None, :])
+            idx, lam = grid.interpolate(post)  # (Q, s, B, M[k])
+            sp = nxt[sl]  # (s, A, B)
+            vi = idx[:, :, None, :, :]  # (Q, s, 1, B, K)
+            spi = sp[None, :, :, :, None]  # (1, s, A, B, 1)
+            u = (up_next[spi, vi] * lam[:, :, None]).sum(-1)  # (Q, s, A, B)
+            r = rew[sl]  # (s, A, B)
+            qv = np.einsum("qsb,sab->qsa", prob, r) + np.einsum("qsb,qsab->qsa", prob, u)
+            up[sl] = qv.max(-1).T
+            # lower bound: per (b), the vertex plan best for the posterior
+            cand = alpha_next[spi, vi]  # (Q, s, A, B, K, M)
+            score = np.einsum("qsbm,qsabkm->qsabk", joint, cand)
+            best = np.take_along_axis(cand, score.argmax(-1)[..., None, None], -2)[..., 0, :]
+            # alpha_a[m] = sum_b pi_m(b|s) (r(s,a,b) + best[m])
+            alph = np.einsum("msb,sab->sam", pi_s, r)[None] + np.einsum("msb,qsabm->qsam",
+                                                                        pi_s, best)
+            a_star = np.einsum("qm,qsam->qsa", q, alph).argmax(-1)  # (Q, s)
+            alpha[sl] = np.take_along_axis(alph, a_star[..., None, None], 2)[:, :, 0].transpose(
+                1, 0, 2)
+        return up, alpha
+
     def solve(self, init=None, tol: float = 1e-12) -> GameSolution:
         """Solve the game exactly (one Nash equilibrium, joint strategies per team)."""
         from zacl.zerosum.nash import solve_zero_sum_batch
@@ -263,6 +360,75 @@ class PursuitModel:
                 num_lps += len(first)
         value = float(self._rho(init) @ v[0])
         return GameSolution(value=value, values=v, joint0=x, joint1=y, num_lps=num_lps)
+
+
+@dataclass(frozen=True)
+class MixtureResponse:
+    """Bounds on the best-response return against an episode-level mixture of policies.
+
+    ``lower <= exact <= upper`` in the responding team's own payoff (see
+    :meth:`PursuitModel.mixture_best_response`)."""
+
+    lower: float  # the value of an actual (history-dependent) response policy
+    upper: float  # an upper bound on every response's value
+    members: int  # mixture members with positive weight
+    resolution: int  # belief-grid resolution
+
+    @property
+    def gap(self) -> float:
+        return self.upper - self.lower
+
+
+class SimplexGrid:
+    """The regular grid ``{n / N : n in Z^m, n >= 0, sum n = N}`` on the probability simplex,
+    with Freudenthal-triangulation (Lovejoy's) barycentric interpolation."""
+
+    def __init__(self, m: int, resolution: int):
+        if m < 1 or resolution < 1:
+            raise ValueError("a simplex grid needs m >= 1 and resolution >= 1")
+        self.m, self.n = m, resolution
+        counts = [c for c in itertools.product(range(resolution + 1), repeat=m - 1)
+                  if sum(c) <= resolution]
+        counts = np.array([list(c) + [resolution - sum(c)] for c in counts], np.int64)
+        self.counts = counts.reshape(-1, m)
+        self.points = self.counts / resolution  # (G, m)
+        self._lookup = np.full((resolution + 1,) * (m - 1), -1, np.int64)
+        if m > 1:
+            self._lookup[tuple(self.counts[:, :-1].T)] = np.arange(len(self.counts))
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def interpolate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Grid-point indices ``(..., m)`` and barycentric weights ``(..., m)`` of the grid
+        cell containing each distribution ``x (..., m)``; ``sum_k w_k points[i_k] == x``."""
+        x = np.asarray(x, np.float64)
+        n, m = self.n, self.m
+        x = np.clip(x, 0.0, None)
+        x = x / x.sum(-1, keepdims=True)
+        z = n * np.flip(np.cumsum(np.flip(x, -1), -1), -1)  # z_i = N sum_{j >= i} x_j
+        z = np.clip(z, 0.0, n)
+        z[..., 0] = n
+        v = np.floor(z)
+        d = z - v
+        d[..., 0] = 0.0
+        order = np.argsort(-d, axis=-1, kind="stable")
+        ds = np.take_along_axis(d, order, -1)  # decreasing
+        lam = np.concatenate([1 - ds[..., :1], ds[..., :-1] - ds[..., 1:]], -1)  # (..., m)
+        steps = np.zeros(x.shape + (m,))  # vertex k adds e_{order_1..order_k}
+        onehot = np.eye(m)[order]  # (..., m[k], m)
+        steps[..., 1:, :] = np.cumsum(onehot[..., :-1, :], axis=-2)
+        verts = v[..., None, :] + steps  # (..., m[k], m) cumulative coordinates
+        cnt = verts - np.concatenate([verts[..., 1:], np.zeros(verts.shape[:-1] + (1,))], -1)
+        cnt = np.rint(cnt).astype(np.int64)
+        ok = np.all(cnt >= 0, -1) & (cnt.sum(-1) == n)
+        if np.any(~ok & (lam > 1e-9)):
+            raise AssertionError("simplex interpolation produced an invalid vertex")
+        cnt = np.where(ok[..., None], cnt, self.counts[0])
+        lam = np.where(ok, lam, 0.0)
+        idx = self._lookup[tuple(np.moveaxis(cnt[..., :-1], -1, 0))] if m > 1 else (
+            np.zeros(cnt.shape[:-1], np.int64))
+        return idx, lam
 
 
 def factor_joint(joint: np.ndarray, k: int, atol: float = 1e-9):
