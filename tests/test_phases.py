@@ -43,3 +43,41 @@ def test_ramp_use_needs_the_seeker_return_to_rise_again():
     # seen from height, but the seeker keeps losing as much as before
     _feed(det, [_rec(s, 30, 2.0, 0.9, seen_high=0.8) for s in (5, 6, 7)])
     assert det.current == 2
+
+
+def test_phase_input_reads_the_evaluation_episodes():
+    from zacl.train import _phase_input
+
+    rec = {"env_steps": 10, "hider_return": 5.0, "ep/seen_frac": 0.1,
+           "eval/hider_return": -3.0, "eval/ep/seen_frac": 0.9}
+    assert _phase_input(rec, False) is rec
+    assert _phase_input(rec, True) == {"env_steps": 10, "hider_return": -3.0,
+                                       "ep/seen_frac": 0.9}
+
+
+def test_training_logs_phases_from_default_distribution_episodes(tmp_path):
+    """A tiny ZACL run on hide-and-seek with ``phase_eval_episodes``: every log record
+    carries the evaluation episodes' statistics (from rho_0, whatever the curriculum
+    plays), and the phase detector reads those."""
+    import json
+
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.train import Run, train
+
+    cfg = apply_overrides(TrainConfig.for_env("hide-and-seek", "zacl"), [
+        "network=mlp", "hidden=16", "num_envs=4", "minibatches=1", "epochs=1",
+        "iters_per_call=1", "phase_eval_episodes=6", "capacity=64"])
+    run = Run(cfg, 2, 2 * 4 * 80, str(tmp_path / "hns"))
+    train(run, progress=False, evaluate=False, log=lambda *a: None)
+    recs = [json.loads(x) for x in open(run.path("metrics.jsonl"))]
+    assert len(recs) == 2
+    for rec in recs:
+        h, s = rec["eval/hider_return"], rec["eval/seeker_return"]
+        live = (run.env.horizon - run.env.prep_steps) * run.env.cfg.reward_scale
+        assert h == -s and abs(h) <= live  # zero-sum; nothing during preparation
+        assert 0.0 <= rec["eval/ep/seen_frac"] <= 1.0
+        assert 0.0 <= rec["eval/ep/door_sealed_prep"] <= 1.0
+        assert rec["eval/ep/seeker_max_height"] >= 0.0
+        assert "phase/current" in rec
+    # its own episodes, not the training episodes' numbers
+    assert any(rec["eval/ep/seen_frac"] != rec["ep/seen_frac"] for rec in recs)

@@ -8,7 +8,15 @@
   step.
 - Training env steps/s for ``mappo`` and ``zacl`` with the env's default settings
   (``TrainConfig.for_env``: for predator-prey the paper's Table 2, 100 envs, horizon 80,
-  4 epochs, 2 minibatches, m = 3 for ZACL), one seed, compilation timed apart.
+  4 epochs, 2 minibatches, m = 3 for ZACL), one seed, compilation timed apart; the env's
+  ``bench_train_iters`` iterations per timed call (default 10; hide-and-seek 1, since an
+  iteration of its attention networks takes tens of seconds on a 2-core CPU). The env's
+  share of training time is estimated as training steps/s over raw env steps/s at the
+  smallest benchmarked batch.
+- With several local devices (on a CPU: ``XLA_FLAGS=--xla_force_host_platform_device_count=2``
+  exposes two cores as two devices), raw env steps/s at the largest batch split over them:
+  one JAX process gets about one core's worth of speed on small per-step work, so this is
+  how a benchmark (or a run with ``--set devices``) uses a laptop's cores.
 - Peak resident memory of the process.
 
 These are measurements, not tests: nothing here asserts a speed.
@@ -38,7 +46,29 @@ def _best_time(fn, args, repeats: int) -> float:
 
 
 def env_steps_per_second(env, batch: int, steps: int = 200, fresh_resets: bool = False,
-                         repeats: int = 3) -> float:
+                         repeats: int = 3, devices: int = 1) -> float:
+    """Raw env steps/s at ``batch``; with ``devices > 1`` the batch is split evenly over that
+    many local devices (``jax.sharding``; on a CPU, the cores exposed as devices with
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=N``)."""
+    if devices > 1:
+        import numpy as np
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        if batch % devices or len(jax.devices()) < devices:
+            raise ValueError(f"batch {batch} cannot be split over {devices} of "
+                             f"{len(jax.devices())} devices")
+        one = _env_run(env, batch // devices, steps, fresh_resets)
+        shard = NamedSharding(Mesh(np.array(jax.devices()[:devices]), ("d",)),
+                              PartitionSpec("d"))
+        fn = jax.jit(jax.vmap(one), in_shardings=shard, out_shardings=shard)
+        keys = jax.device_put(jax.random.split(jax.random.PRNGKey(0), devices), shard)
+        return batch * steps / _best_time(fn, (keys,), repeats)
+    run = _env_run(env, batch, steps, fresh_resets)
+    dt = _best_time(jax.jit(run), (jax.random.PRNGKey(0),), repeats)
+    return batch * steps / dt
+
+
+def _env_run(env, batch: int, steps: int, fresh_resets: bool):
     vstep = jax.vmap(env.step)
     vsample = jax.vmap(env.sample_initial_state)
 
@@ -58,11 +88,11 @@ def env_steps_per_second(env, batch: int, steps: int = 200, fresh_resets: bool =
         (_, acc), _ = jax.lax.scan(body, (state, 0.0), jax.random.split(key, steps))
         return acc
 
-    dt = _best_time(jax.jit(run), (jax.random.PRNGKey(0),), repeats)
-    return batch * steps / dt
+    return run
 
 
-def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2):
+def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2,
+                           log=None):
     env = make(env_name)
     tr = Trainer(env, TrainConfig.for_env(env_name, algo))
     ts = tr.init(jax.random.PRNGKey(0))
@@ -70,6 +100,8 @@ def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: i
     t = time.perf_counter()
     compiled = fn.lower(ts).compile()
     compile_s = time.perf_counter() - t
+    if log:
+        log(f"  {algo}: compiled in {compile_s:.1f} s; timing {iters} iteration(s) per call")
     ts, _ = compiled(ts)  # warm-up: fills the buffer, so ZACL's cost is the full-buffer cost
     dt = _best_time(compiled, (ts,), repeats)
     return {"sps": iters * tr.steps_per_iteration / dt, "compile_s": compile_s,
@@ -91,9 +123,25 @@ def run_bench(env_name: str = "predator-prey", quick: bool = False, log=None) ->
     out["env_sps_fresh_resets_max"] = env_steps_per_second(env, max(batches),
                                                            fresh_resets=True, repeats=rep)
     out["fresh_resets_batch"] = max(batches)
+    ndev = len(jax.devices())
+    if ndev > 1 and max(batches) % ndev == 0:
+        out["env_sps_devices"] = {"devices": ndev, "batch": max(batches), "sps":
+                                  env_steps_per_second(env, max(batches), repeats=rep,
+                                                       devices=ndev)}
+        log(f"  env steps/s at batch {max(batches)} over {ndev} devices: "
+            f"{out['env_sps_devices']['sps']:,.0f}")
+    iters = int(getattr(env, "bench_train_iters", 10))
+    if quick:
+        iters = min(iters, 3)
+    smallest = out["env_sps"][str(min(batches))]
+    c = TrainConfig.for_env(env_name, "zacl")
+    out["train_settings"] = (f"{c.num_envs} envs x {c.rollout_len or env.horizon} steps, "
+                             f"{c.epochs} epochs, {c.minibatches} minibatches, "
+                             f"network {c.network}, zacl with m = {c.ensemble or 3}")
     for algo in ("mappo", "zacl"):
-        out["train"][algo] = train_steps_per_second(env_name, algo, iters=3 if quick else 10,
-                                                    repeats=1 if quick else 2)
+        out["train"][algo] = train_steps_per_second(
+            env_name, algo, iters=iters, repeats=1 if quick or iters < 10 else 2, log=log)
+        out["train"][algo]["env_share"] = out["train"][algo]["sps"] / smallest
         log(f"  {algo} training env steps/s: {out['train'][algo]['sps']:,.0f}")
     out["zacl_over_mappo"] = out["train"]["zacl"]["sps"] / out["train"]["mappo"]["sps"]
     out["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
@@ -107,10 +155,15 @@ def format_bench(r: dict) -> str:
         lines.append(f"  batch {b:>5}: {v / 1e6:7.2f} M")
     lines.append(f"  batch {r['fresh_resets_batch']:>5} with a fresh rho_0 draw per step: "
                  f"{r['env_sps_fresh_resets_max'] / 1e6:.2f} M")
-    lines.append("training env steps/s (the env's default settings, e.g. predator-prey: "
-                 "100 envs x 80 steps, 4 epochs, 2 minibatches; compile apart):")
+    if "env_sps_devices" in r:
+        d = r["env_sps_devices"]
+        lines.append(f"  batch {d['batch']:>5} split over {d['devices']} devices: "
+                     f"{d['sps'] / 1e6:.2f} M")
+    lines.append(f"training env steps/s (the env's default settings: {r['train_settings']}; "
+                 "compile apart):")
     for algo, t in r["train"].items():
-        lines.append(f"  {algo:<6} {t['sps']:10,.0f}   (compile {t['compile_s']:.1f} s)")
+        lines.append(f"  {algo:<6} {t['sps']:10,.0f}   (compile {t['compile_s']:.1f} s; env "
+                     f"stepping ~{100 * t['env_share']:.1f}% of the time)")
     lines.append(f"  zacl / mappo throughput: {r['zacl_over_mappo']:.2f}")
     lines.append(f"peak memory (RSS): {r['peak_rss_gb']:.2f} GB")
     return "\n".join(lines)

@@ -60,6 +60,7 @@ class TrainConfig:
     max_insert: int = 256  # candidates accepted per iteration at most
     score_floor: float = 1e-8
     prior_states: int = 0  # easy-task prior: seed the buffer with this many env.easy states
+    phase_eval_episodes: int = 0  # phases from this many rho_0 episodes per log point (0: off)
     # zero-sum schemes (SPEC 3)
     groups: int = 5  # opponent groups per learning team (fsp, pfsp, psro, exploit)
     pool_size: int = 20  # snapshots kept per team (fsp, pfsp)
@@ -141,6 +142,9 @@ KEY_HELP = {
     "max_insert": "most candidates accepted into the buffer per iteration",
     "score_floor": "added to every score when sampling from the buffer",
     "prior_states": "seed the buffer with this many easy states (env.easy_initial_state)",
+    "phase_eval_episodes": "hide-and-seek: detect phases on this many episodes from the "
+                           "default distribution per log point instead of the training ones "
+                           "(0 = training episodes)",
     "groups": "opponent groups per learning team (fsp, pfsp, psro, exploit)",
     "pool_size": "past snapshots kept per team (fsp, pfsp)",
     "pool_kind": "fsp/pfsp pool: ring (the latest pool_size) | reservoir (uniform history)",
@@ -236,6 +240,8 @@ def validate(cfg: TrainConfig) -> None:
             raise ConfigError(f"--set {name}", f"must be >= 1, got {getattr(cfg, name)}")
     if cfg.rollout_len < 0:
         raise ConfigError("--set rollout_len", "must be >= 0 (0 = env horizon)")
+    if cfg.phase_eval_episodes < 0:
+        raise ConfigError("--set phase_eval_episodes", "must be >= 0 (0 = training episodes)")
     if cfg.ensemble < 0:
         raise ConfigError("--set ensemble", "must be >= 1 (0 = by algo)")
     if not 0.0 <= cfg.p_exp <= 1.0:

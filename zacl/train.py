@@ -185,6 +185,15 @@ def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
     return rec
 
 
+def _phase_input(rec: dict, from_eval: bool) -> dict:
+    """What the phase detector reads from a log record: the training episodes' statistics,
+    or (``phase_eval_episodes > 0``) those of the evaluation episodes from rho_0."""
+    if not from_eval:
+        return rec
+    return {"env_steps": rec["env_steps"],
+            **{k[len("eval/"):]: v for k, v in rec.items() if k.startswith("eval/")}}
+
+
 def _progress(total: int, initial: int, enabled: bool):
     from tqdm import tqdm
 
@@ -278,11 +287,16 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
     from zacl.evaluation.phases import detector_for
 
     phases = detector_for(run.env)
+    phase_eval = None
+    if phases is not None and run.cfg.phase_eval_episodes > 0:
+        from zacl.evaluation.play import make_episode_stats
+
+        phase_eval = make_episode_stats(run.trainer, run.cfg.phase_eval_episodes)
     if phases is not None and resume:  # rebuild the detector from the kept log
         with open(run.path(METRICS_FILE)) as f:
             for line in f:
                 if line.strip():
-                    phases.update(json.loads(line))
+                    phases.update(_phase_input(json.loads(line), phase_eval is not None))
     _write_atomic(run.path(CONFIG_FILE), json.dumps(run.config_record(), indent=2))
     if not resume:
         save()  # iteration 0: the directory is a resumable run from the start
@@ -318,8 +332,13 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
                                                  jax.random.PRNGKey(run.cfg.seed * 7919 + gen))
                     wall = wall_before + time.perf_counter() - start
                     rec = _log_record(run, it, metrics, wall, dt, k * spi * run.seeds, extra())
+                    if phase_eval is not None:
+                        keys = jax.random.split(jax.random.PRNGKey(run.cfg.seed + it),
+                                                run.seeds)
+                        ev = phase_eval(keys, ts.actor_params)
+                        rec.update({f"eval/{k}": float(np.mean(v)) for k, v in ev.items()})
                     if phases is not None:
-                        rec.update(phases.update(rec))
+                        rec.update(phases.update(_phase_input(rec, phase_eval is not None)))
                     mf.write(json.dumps(rec) + "\n")
                     mf.flush()
                     if writer is not None:

@@ -150,3 +150,53 @@ def play_episode(trainer, actor_params, key, greedy: bool = False):
         return states, rewards, infos
 
     return run(key)
+
+
+def make_episode_stats(trainer, episodes: int):
+    """A jitted ``stats(keys, actor_params) -> dict`` over ``episodes`` episodes per seed
+    from the env's default initial distribution, both teams playing their (sampled) policies.
+
+    ``actor_params`` are batched over seeds (leading axis, as in ``TrainState``) and ``keys``
+    is one key per seed. Returns per seed the mean over the episodes of each ``ep/...``
+    statistic at the episode's last step and ``<team>_return``, the teams' returns. Used to
+    detect hide-and-seek phases on the default distribution whatever the training
+    curriculum plays (evaluation only: these steps are not training samples).
+    """
+    from zacl.learner.mappo import sample_heads
+
+    env = trainer.env
+
+    def one_seed(key, actor_params):
+        k0, key = jax.random.split(key)
+        state = jax.vmap(env.sample_initial_state)(jax.random.split(k0, episodes))
+        obs = jax.vmap(env.observe)(state)
+        spec = jax.eval_shape(lambda s, a: env.step_env(jax.random.PRNGKey(0), s, a)[4],
+                              jax.tree.map(lambda x: x[0], state),
+                              env.random_actions(jax.random.PRNGKey(0)))
+        names = [k for k in spec if k.startswith("ep/")]
+
+        def step(carry, k):
+            state, obs, ret, alive, last = carry
+            ka, ke = jax.random.split(k)
+            acts = []
+            for i, sl in enumerate(env.team_slices):
+                logits = trainer.actors[i].logits(actor_params[i], obs[:, sl])
+                acts.append(sample_heads(jax.random.fold_in(ka, i), logits, trainer.dims))
+            nxt, r, term, trunc, info = jax.vmap(env.step_env)(
+                jax.random.split(ke, episodes), state, jnp.concatenate(acts, axis=1))
+            ret = ret + r * alive[:, None]
+            ending = alive * (term | trunc).astype(jnp.float32)
+            last = {n: last[n] + ending * info[n].astype(jnp.float32) for n in names}
+            alive = alive - ending
+            return (nxt, jax.vmap(env.observe)(nxt), ret, alive, last), None
+
+        last0 = {n: jnp.zeros((episodes,)) for n in names}
+        init = (state, obs, jnp.zeros((episodes, 2)), jnp.ones((episodes,)), last0)
+        (_, _, ret, _, last), _ = jax.lax.scan(step, init,
+                                               jax.random.split(key, env.horizon))
+        out = {n: v.mean() for n, v in last.items()}
+        for i, name in enumerate(env.team_names):
+            out[f"{name}_return"] = ret[:, i].mean()
+        return out
+
+    return jax.jit(jax.vmap(one_seed))

@@ -138,6 +138,7 @@ class HideAndSeek(TeamEnv):
     team_names = ("hider", "seeker")
     num_actions = 11  # the largest head; the learner uses ``action_dims``
     bench_batches = (256, 1024, 4096)
+    bench_train_iters = 1  # zacl bench: an attention iteration takes ~30 s on 2 cores
     #: Training defaults: the paper's Table 3 where it fits one machine (lr 3e-4, gamma
     #: 0.998, lambda 0.95, grad clip 5, Adam eps 1e-5, entropy 0.01, PPO clip 0.2, 4
     #: epochs, embedding 128, MLP 256, P_exp 0.7, m 3, delta 2.0, K 10000), with the

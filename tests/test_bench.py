@@ -1,0 +1,43 @@
+"""``zacl bench`` on a cheap env: every figure is produced and printed (not a speed test)."""
+
+from __future__ import annotations
+
+import jax
+import pytest
+
+from zacl.bench import env_steps_per_second, format_bench, run_bench
+from zacl.envs import make
+
+
+def test_bench_reports_every_figure():
+    seen = []
+    r = run_bench("rps", quick=True, log=seen.append)
+    assert set(r["env_sps"]) == {"64", "1024", "4096"} and all(
+        v > 0 for v in r["env_sps"].values())
+    for algo in ("mappo", "zacl"):
+        t = r["train"][algo]
+        assert t["sps"] > 0 and t["compile_s"] > 0 and 0 < t["env_share"]
+    text = format_bench(r)
+    assert "batch  4096" in text and "zacl / mappo" in text and "1000 envs" in text
+    assert any("compiled" in m for m in seen)  # progress while it measures
+
+
+def test_bench_device_split_is_checked():
+    env = make("rps")
+    with pytest.raises(ValueError, match="cannot be split"):
+        env_steps_per_second(env, 64, steps=2, repeats=1, devices=len(jax.devices()) + 1)
+
+
+def test_bench_splits_the_batch_over_two_host_devices():
+    import os
+    import subprocess
+    import sys
+
+    code = ("import jax; from zacl.envs import make; from zacl.bench import "
+            "env_steps_per_second as f; assert len(jax.devices()) == 2; "
+            "print(f(make('rps'), 64, steps=4, repeats=1, devices=2))")
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert float(out.stdout.strip().splitlines()[-1]) > 0
