@@ -53,6 +53,8 @@ def test_phase_input_reads_the_evaluation_episodes():
     assert _phase_input(rec, False) is rec
     assert _phase_input(rec, True) == {"env_steps": 10, "hider_return": -3.0,
                                        "ep/seen_frac": 0.9}
+    old = {"env_steps": 5, "hider_return": 1.0}  # logged before the option was on
+    assert _phase_input(old, True) is old
 
 
 def test_training_logs_phases_from_default_distribution_episodes(tmp_path):

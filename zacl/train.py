@@ -187,8 +187,10 @@ def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
 
 def _phase_input(rec: dict, from_eval: bool) -> dict:
     """What the phase detector reads from a log record: the training episodes' statistics,
-    or (``phase_eval_episodes > 0``) those of the evaluation episodes from rho_0."""
-    if not from_eval:
+    or (``phase_eval_episodes > 0``) those of the evaluation episodes from rho_0. A record
+    without evaluation keys (logged before the option was turned on for a resumed run) is
+    read as it is."""
+    if not from_eval or not any(k.startswith("eval/") for k in rec):
         return rec
     return {"env_steps": rec["env_steps"],
             **{k[len("eval/"):]: v for k, v in rec.items() if k.startswith("eval/")}}

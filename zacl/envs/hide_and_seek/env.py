@@ -149,7 +149,7 @@ class HideAndSeek(TeamEnv):
         "lr": 3e-4, "gamma": 0.998, "gae_lambda": 0.95, "max_grad_norm": 5.0,
         "adam_eps": 1e-5, "entropy_coef": 0.01, "clip_eps": 0.2, "epochs": 4,
         "num_envs": 128, "minibatches": 4, "p_exp": 0.7, "delta": 2.0, "capacity": 10000,
-        "huber_delta": 10.0,
+        "huber_delta": 10.0, "phase_eval_episodes": 64,
     }
 
     def __init__(self, name: str = "hide-and-seek", **kwargs):
