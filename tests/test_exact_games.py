@@ -428,9 +428,11 @@ def test_matrix_exploitability_reuses_matrix_module():
 
 # ---- best responses to episode-level mixtures ------------------------------------------------
 def _history_best_response(m, tables, weights, team):
-    """Exact best response to an episode-level mixture by enumerating every history: the
-    responder's value at (t, s, unnormalised member weights u) is
-    max_a sum_b [ (u . pi(b|s)) r(s, a, b) + V(t + 1, s'(a, b), u * pi(b|s)) ]."""
+    """Exact best response to an episode-level mixture by enumerating every history of
+    states (the responder sees cells, not the other team's actions): its value at
+    (t, s, unnormalised member weights u) is
+    max_a sum_{s'} [ |u_{s'}| r(s, a, s') + V(t + 1, s', u_{s'}) ] with
+    u_{s'} = sum over the actions b leading to s' of u * pi(b|s)."""
     pis = np.stack([m.joint(tb, team) for tb in tables])  # (M, h, S, B)
     nxt, rew = (m.next_state, m.reward) if team == 1 else (
         m.next_state.transpose(0, 2, 1), -m.reward.transpose(0, 2, 1))
@@ -440,11 +442,19 @@ def _history_best_response(m, tables, weights, team):
             return 0.0
         best = -np.inf
         for a in range(nxt.shape[1]):
-            tot = 0.0
+            groups: dict = {}
             for b in range(nxt.shape[2]):
-                ub = u * pis[:, t, s, b]
+                sp = int(nxt[s, a, b])
+                u_b = u * pis[:, t, s, b]
+                if sp in groups:
+                    assert groups[sp][1] == rew[s, a, b]  # the reward is the outcome's
+                    groups[sp][0] += u_b
+                else:
+                    groups[sp] = [u_b, rew[s, a, b]]
+            tot = 0.0
+            for sp, (ub, r) in groups.items():
                 if ub.sum() > 0:
-                    tot += ub.sum() * rew[s, a, b] + value(t + 1, nxt[s, a, b], ub)
+                    tot += ub.sum() * r + value(t + 1, sp, ub)
             best = max(best, tot)
         return best
 
@@ -453,9 +463,14 @@ def _history_best_response(m, tables, weights, team):
     return sum(rho[s] * value(0, s, w) for s in np.nonzero(rho)[0])
 
 
-@pytest.mark.parametrize("team", [0, 1])
-def test_mixture_best_response_brackets_history_enumeration(team):
-    m = _model(height=1, width=3, num_predators=1, num_prey=1, horizon=3)
+@pytest.mark.parametrize("team, kwargs", [
+    (0, dict(height=1, width=3, num_predators=1, num_prey=1, horizon=3)),
+    (1, dict(height=1, width=3, num_predators=1, num_prey=1, horizon=3)),
+    (0, dict(height=2, width=2, num_predators=2, num_prey=1, horizon=2)),
+    (1, dict(height=2, width=2, num_predators=2, num_prey=1, horizon=2)),
+])
+def test_mixture_best_response_brackets_history_enumeration(team, kwargs):
+    m = _model(**kwargs)
     rng = np.random.default_rng(7 + team)
     tables = [_random_tables(m, team, rng, 3.0) for _ in range(3)]
     w = np.array([0.5, 0.3, 0.2])
@@ -474,6 +489,22 @@ def test_mixture_best_response_brackets_history_enumeration(team):
     bound = sum(wi * (m.evaluate(other, tb).br0 if team == 1 else m.evaluate(tb, other).br1)
                 for wi, tb in zip(w, tables, strict=True))
     assert exact <= bound + 1e-9
+
+
+def test_mixture_responder_cannot_tell_apart_moves_with_one_outcome():
+    """1x3, horizon 2: prey member A stays then moves left, member B moves up (into the
+    wall: the same outcome as staying) then right. Seeing only cells, the predator cannot
+    tell them apart after the first step; seeing actions it would (value 1 + 2/3 from
+    rho_0, against 1 + 1/6)."""
+    m = _model(height=1, width=3, num_predators=1, num_prey=1, horizon=2)
+    a, b = np.zeros((2, m.num_states, 1, 5)), np.zeros((2, m.num_states, 1, 5))
+    a[0, :, 0, 0], a[1, :, 0, 3] = 1, 1  # stay, then left
+    b[0, :, 0, 1], b[1, :, 0, 4] = 1, 1  # up (a wall), then right
+    exact = _history_best_response(m, [a, b], [0.5, 0.5], team=1)
+    assert exact == pytest.approx(1 + 1 / 6)
+    r = m.mixture_best_response([a, b], [0.5, 0.5], team=1, resolution=20)
+    assert r.lower <= exact + 1e-9 <= r.upper + 2e-9
+    assert r.upper < 1 + 2 / 3 - 0.1, r  # not the value of a responder that sees actions
 
 
 def test_mixture_best_response_reduces_to_the_ordinary_one():

@@ -10,10 +10,13 @@
   PSRO's output is its Nash mixture over a few members, scored by the belief-grid bounds of
   :meth:`PursuitModel.mixture_best_response` (the best response may use the history).
 
-Measured on the 2-core VM (see the issue notes): naive self-play does *not* lower it at
-these budgets, nor does PSRO with nearly deterministic best responses (entropy 0.01: 2.46
-with population 3, 2.38 with 6); with soft best responses (entropy 0.2) and population 6 it
-does. Only the latter is asserted.
+Self-play and ZACL (self-play with the curriculum) with an entropy bonus of 0.2 lower it
+too (last iterates; measured 1.24 and 1.20 at 1M steps).
+
+Measured on the 2-core VM (see the issue notes): naive self-play (entropy 0.01) does *not*
+lower it at these budgets (2.2-2.6), nor does PSRO with nearly deterministic best
+responses (entropy 0.01: 2.46 with population 3, 2.38 with 6); with soft best responses
+(entropy 0.2) and population 6 PSRO does. Only the soft variants are asserted.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ FSP = ["adv_norm=off", "pool_size=300", "snapshot_every=5", "pool_kind=reservoir
        "entropy_coef=0.3", "entropy_final=0.02", "entropy_anneal_iters=1600"]
 RNAD = ["num_envs=500", "lr=1e-4", "rnad_reg_every=100", "rnad_eta=0.5"]
 PSRO = ["psro_population=6", "entropy_coef=0.2"]
+SOFT = ["entropy_coef=0.2"]  # self-play with an entropy bonus: soft best responses
 
 
 def _run(tmp_path, algo, steps, extra=()):
@@ -98,11 +102,13 @@ def test_best_response_pipeline_matches_exact_value(tmp_path, initial):
 
 @pytest.mark.parametrize("algo, steps, extra", [("fsp", 1_000_000, FSP),
                                                 ("pfsp", 1_000_000, FSP),
-                                                ("rnad", 2_000_000, RNAD)])
+                                                ("rnad", 2_000_000, RNAD),
+                                                ("selfplay", 1_000_000, SOFT),
+                                                ("zacl", 1_000_000, SOFT)])
 def test_scheme_lowers_exact_exploitability(tmp_path, initial, algo, steps, extra):
     model, res0 = initial
     run, ts = _run(tmp_path, algo, steps, extra)
-    if algo == "rnad":  # the last iterate
+    if algo in ("rnad", "selfplay", "zacl"):  # the last iterate
         res = model.evaluate(*policy_tables(run.env, _fn(run, 0, _latest(ts, 0)),
                                             _fn(run, 1, _latest(ts, 1)), model=model))
         assert res.exploitability < res0.exploitability, (res, res0)

@@ -335,8 +335,8 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
                     wall = wall_before + time.perf_counter() - start
                     rec = _log_record(run, it, metrics, wall, dt, k * spi * run.seeds, extra())
                     if phase_eval is not None:
-                        keys = jax.random.split(jax.random.PRNGKey(run.cfg.seed + it),
-                                                run.seeds)
+                        keys = jax.random.split(jax.random.fold_in(
+                            jax.random.PRNGKey(run.cfg.seed), 7_000_003 + it), run.seeds)
                         ev = phase_eval(keys, ts.actor_params)
                         rec.update({f"eval/{k}": float(np.mean(v)) for k, v in ev.items()})
                     if phases is not None:

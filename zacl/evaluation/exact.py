@@ -241,11 +241,13 @@ class PursuitModel:
         policies: member ``p`` (policy table ``tables[p]``) is drawn with probability
         ``weights[p]`` once per episode and played throughout.
 
-        The responder sees the state and so every action the frozen team takes, and may
-        condition on the history: it faces a POMDP whose hidden state is the member, and its
-        belief over members is the sufficient statistic. The value ``V_t(s, b)`` is convex in
-        the belief ``b``; backward induction on a regular belief grid (resolution ``N``)
-        gives two bounds:
+        The responder sees the state (every agent's cell), not the frozen team's actions:
+        moves into a wall leave an agent where it is, so actions with the same outcome are
+        told apart by nobody and are merged into one observation (the frozen team's next
+        cells). It may condition on the history: it faces a POMDP whose hidden state is the
+        member, and its belief over members is the sufficient statistic. The value
+        ``V_t(s, b)`` is convex in the belief ``b``; backward induction on a regular belief
+        grid (resolution ``N``) gives two bounds:
 
         - ``upper``: the next-step value at an off-grid belief is replaced by its barycentric
           interpolation between grid points, which by convexity is an upper bound, so the
@@ -265,6 +267,7 @@ class PursuitModel:
         keep = np.nonzero(w > 0)[0]
         w = w[keep] / w[keep].sum()
         pis = np.stack([self.joint(tables[i], team) for i in keep])  # (M, h, S, B)
+        pis = self._merge_same_outcome(pis, team)
         m = len(keep)
         if resolution is None:
             resolution = 1
@@ -295,6 +298,21 @@ class PursuitModel:
         r0 = self.mixture_best_response(tables1, weights1, team=1, resolution=resolution)
         r1 = self.mixture_best_response(tables0, weights0, team=0, resolution=resolution)
         return (r0.lower + r1.lower) / 2, (r0.upper + r1.upper) / 2
+
+    def _merge_same_outcome(self, pis: np.ndarray, team: int) -> np.ndarray:
+        """Move the probability of every joint action of ``team`` onto the lowest-indexed
+        joint action with the same outcome (the team's next cells, which with the other
+        team's cells fix the next state and the reward), so the observation is the outcome."""
+        sl = slice(0, self.team_sizes[0]) if team == 0 else slice(self.team_sizes[0], None)
+        cells = self.cells[:, sl]  # (S, k)
+        acts = self.joint_actions(team)  # (B, k)
+        new = self.moved_cell[cells[:, None, :], acts[None]]  # (S, B, k)
+        key = new @ (self.num_cells ** np.arange(new.shape[-1] - 1, -1, -1))  # (S, B)
+        same = key[:, :, None] == key[:, None, :]  # (S, B, B')
+        rep = np.argmax(same, axis=-1)  # first joint action with the same outcome
+        onto = np.zeros(same.shape)
+        np.put_along_axis(onto, rep[..., None], 1.0, axis=-1)  # (S, B, B'=rep)
+        return np.einsum("mhsb,sbc->mhsc", pis, onto)
 
     @staticmethod
     def _mixture_step(pi, q, nxt, rew, up_next, alpha_next, grid, chunk):
