@@ -339,8 +339,10 @@ def test_calibrated_speed_and_push_distance():
     v = nxt.agent_vel[:, 0, 0]
     steps = np.arange(1, T + 1) * cfg.dt
     analytic = cfg.max_speed * (1 - np.exp(-steps / cfg.speed_tau))
-    np.testing.assert_allclose(v[:6], analytic[:6], rtol=0.06)
-    assert abs(v[:8].max() - cfg.max_speed) < 0.35
+    # the substeps integrate the drag exactly (exponential Euler): the curve is analytic
+    # until the agent reaches the arena's edge (after 11 steps)
+    np.testing.assert_allclose(v[:11], analytic[:11], rtol=0.01)
+    assert v[10] > 0.98 * cfg.max_speed
     # push a box for 8 steps, then stop: it slides v^2 / (2 * 10) further
     s = scene(env, [(0.4, 1.5), (1.0, 4.6), (1.0, 3.5)], objs=[(0.85, 1.5), (1.0, 5.4)])
     a = np.stack([acts(env, a0=(10, 5, 5, 0, 0))] * 8 + [acts(env, a0=(0, 5, 5, 0, 0))]

@@ -744,11 +744,14 @@ class HideAndSeek(TeamEnv):
         alpha = u[:, 2] * (cfg.max_turn_rate / cfg.turn_tau) * mass_ratio
         held_any = jnp.any(held_oh, axis=0)
         frozen_obj = locked | held_any
+        decay_v = float(np.exp(-dt / cfg.speed_tau))
+        decay_w = float(np.exp(-dt / cfg.turn_tau))
 
         def substep(_, carry):
             pos, vel, ang, w, z, vz, opos, ovel, oang, ow = carry
-            vel = vel + dt * (acc - vel / cfg.speed_tau)
-            w = w + dt * (alpha - w / cfg.turn_tau)
+            # exponential Euler: the linear-drag velocity is exact at the substep's end
+            vel = vel * decay_v + acc * (cfg.speed_tau * (1.0 - decay_v))
+            w = w * decay_w + alpha * (cfg.turn_tau * (1.0 - decay_w))
             p0 = pos
             pos = pos + vel * dt
             ang = ang + w * dt
