@@ -41,3 +41,26 @@ def test_bench_splits_the_batch_over_two_host_devices():
                          timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert float(out.stdout.strip().splitlines()[-1]) > 0
+
+
+def test_zacl_bench_exposes_the_cores_and_splits_the_batch():
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-m", "zacl.cli", "bench", "--env", "rps", "--quick",
+                          "--json", "--devices", "2"], env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    assert r["env_sps_devices"]["devices"] == 2 and r["env_sps_devices"]["sps"] > 0
+    assert len(r["devices"]) == 2
+
+
+def test_zacl_bench_refuses_zero_devices(capsys):
+    from zacl.cli import main
+
+    assert main(["bench", "--env", "rps", "--devices", "0"]) == 2
+    assert "--devices" in capsys.readouterr().err

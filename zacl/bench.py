@@ -13,8 +13,9 @@
   iteration of its attention networks takes tens of seconds on a 2-core CPU). The env's
   share of training time is estimated as training steps/s over raw env steps/s at the
   smallest benchmarked batch.
-- With several local devices (on a CPU: ``XLA_FLAGS=--xla_force_host_platform_device_count=2``
-  exposes two cores as two devices), raw env steps/s at the largest batch split over them:
+- With several local devices (``zacl bench`` exposes the CPU cores as host devices through
+  ``XLA_FLAGS=--xla_force_host_platform_device_count=N``, ``--devices N``, default the
+  core count), raw env steps/s at the largest batch split over them:
   one JAX process gets about one core's worth of speed on small per-step work, so this is
   how a benchmark (or a run with ``--set devices``) uses a laptop's cores.
 - Peak resident memory of the process.
@@ -25,6 +26,7 @@ These are measurements, not tests: nothing here asserts a speed.
 from __future__ import annotations
 
 import json
+import os
 import resource
 import time
 
@@ -108,9 +110,11 @@ def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: i
             "steps_per_call": iters * tr.steps_per_iteration}
 
 
-def run_bench(env_name: str = "predator-prey", quick: bool = False, log=None) -> dict:
+def run_bench(env_name: str = "predator-prey", quick: bool = False, log=None,
+              devices: int | None = None) -> dict:
     """All figures as a dict; ``log`` (e.g. ``print``) also gets each one as it is measured,
-    so a long benchmark (hide-and-seek's attention networks) shows progress."""
+    so a long benchmark (hide-and-seek's attention networks) shows progress. ``devices``:
+    split the largest env batch over this many local devices (None: all; 1: no split)."""
     log = log or (lambda *a: None)
     env = make(env_name)
     rep = 1 if quick else 3
@@ -123,7 +127,7 @@ def run_bench(env_name: str = "predator-prey", quick: bool = False, log=None) ->
     out["env_sps_fresh_resets_max"] = env_steps_per_second(env, max(batches),
                                                            fresh_resets=True, repeats=rep)
     out["fresh_resets_batch"] = max(batches)
-    ndev = len(jax.devices())
+    ndev = len(jax.devices()) if devices is None else min(devices, len(jax.devices()))
     if ndev > 1 and max(batches) % ndev == 0:
         out["env_sps_devices"] = {"devices": ndev, "batch": max(batches), "sps":
                                   env_steps_per_second(env, max(batches), repeats=rep,
@@ -169,8 +173,23 @@ def format_bench(r: dict) -> str:
     return "\n".join(lines)
 
 
+def expose_host_devices(n: int) -> None:
+    """Ask XLA for ``n`` host (CPU) devices, unless XLA_FLAGS already says how many. Takes
+    effect only if JAX has not created its CPU backend yet (then ``jax.devices()`` shows)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if n > 1 and "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def main(args) -> int:
     from zacl.envs import registered
+
+    if args.devices < 1:
+        import sys
+
+        print(f"zacl bench: error: --devices: must be >= 1, got {args.devices}", file=sys.stderr)
+        return 2
+    expose_host_devices(args.devices)
 
     if args.env not in registered():
         import sys
@@ -182,6 +201,7 @@ def main(args) -> int:
         print(f"zacl bench: measuring {args.env} (figures as they come, summary at the end)",
               flush=True)
     r = run_bench(args.env, quick=args.quick,
-                  log=None if args.json else (lambda m: print(m, flush=True)))
+                  log=None if args.json else (lambda m: print(m, flush=True)),
+                  devices=args.devices)
     print(json.dumps(r, indent=2) if args.json else format_bench(r))
     return 0

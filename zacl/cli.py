@@ -190,10 +190,15 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="measure env and training throughput on this machine",
                        description="Raw env steps/s (random actions) at several batch sizes, "
                        "training env steps/s (compile time apart) for mappo and zacl with the "
-                       "paper's settings, and peak memory.")
+                       "env's default settings, and peak memory. On a CPU the cores are also "
+                       "exposed as devices and the largest batch is timed split over them.")
     b.add_argument("--env", default="predator-prey", help="environment, default predator-prey")
     b.add_argument("--json", action="store_true", help="print the results as one JSON object")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for smoke tests)")
+    b.add_argument("--devices", type=int, default=min(os.cpu_count() or 1, 8), metavar="N",
+                   help="host devices to split the largest env batch over (sets XLA_FLAGS="
+                   "--xla_force_host_platform_device_count=N unless XLA_FLAGS already sets "
+                   "it; 1: no split; default: the CPU cores, at most 8)")
     return p
 
 
