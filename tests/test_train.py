@@ -175,3 +175,21 @@ def test_two_devices_agree_with_one(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     diff = json.loads(r.stdout.strip().splitlines()[-1])["max_abs_diff"]
     assert diff < 1e-4, diff
+
+
+def test_two_seed_initialisation_returns_for_hide_and_seek_with_three_critics():
+    """With jax 0.10 the initial state vmapped over seeds never returned here (64-64 MLPs;
+    XLA:CPU, all threads idle); seeds are now initialised one at a time. In a subprocess
+    with a time limit, so a hang fails the test instead of stalling the suite."""
+    import subprocess
+    import sys
+
+    code = ("from zacl.config import TrainConfig, apply_overrides; from zacl.train import Run; "
+            "import jax; cfg = apply_overrides(TrainConfig.for_env('hide-and-seek', 'zacl'), "
+            "['network=mlp', 'hidden=64,64', 'capacity=100']); "
+            "ts = Run(cfg, 2, 10240, '/nonexistent').init_state(); "
+            "jax.block_until_ready(ts); print(ts.iteration.shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("(2,)")

@@ -79,8 +79,12 @@ class Run:
 
     # ---- pure parts, batched over seeds ---------------------------------------------------
     def init_state(self):
-        keys = jax.vmap(jax.random.PRNGKey)(self.cfg.seed + jnp.arange(self.seeds))
-        ts = jax.jit(jax.vmap(self.trainer.init))(keys)
+        # One seed at a time, then stacked: with jax 0.10 the initialisation vmapped over
+        # seeds never returned for hide-and-seek with 3 critics per team (XLA:CPU, all
+        # threads idle); one compiled init serves every seed.
+        init = jax.jit(self.trainer.init)
+        per_seed = [init(jax.random.PRNGKey(self.cfg.seed + s)) for s in range(self.seeds)]
+        ts = jax.tree.map(lambda *x: jnp.stack(x), *per_seed)
         if self.init_hook is not None:
             ts = self.init_hook(ts)
         return self._place(ts)
