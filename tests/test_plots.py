@@ -44,6 +44,7 @@ def make_run(path, seeds=1, algo="zacl", teams=("predator", "prey"), curriculum=
             rec["phase/fort_step"] = 6 * 10 * spi if k >= 6 else -1
             rec["ep/box_moves"] = float(k % 5)
             rec["ep/seeker_max_height"] = 0.1 * k
+            rec["eval/ep/seeker_max_height"] = 0.05 * k  # phase evaluation episodes
         rec.update(extra or {})
         lines.append(json.dumps(rec))
     (path / "metrics.jsonl").write_text("\n".join(lines) + "\n")

@@ -12,8 +12,9 @@ one figure with, as the data allow:
 - exploitability: the best-response learning curve of every ``exploit.json`` with its final
   mean +- std;
 - hide-and-seek: the current phase (``phase/current``) and every ``ep/...`` episode
-  statistic, with dotted vertical lines where each phase was first reached
-  (``phase/<name>_step``).
+  statistic (training episodes solid; where logged, the phase-evaluation episodes from the
+  default distribution, ``eval/ep/...``, dashed), with dotted vertical lines where each
+  phase was first reached (``phase/<name>_step``).
 
 :func:`plot_table1` draws our exploitability per method beside the paper's numbers.
 
@@ -246,7 +247,7 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
     for key in ep_keys:
         panels.append(lambda ax, key=key: _draw_series(ax, runs, colors, key,
                                                        key[len("ep/"):].replace("_", " ")
-                                                       + " per episode"))
+                                                       + " per episode", also=f"eval/{key}"))
     if not panels:
         raise ValueError("nothing to plot: no '<team>_return', buffer, exploitability, phase/ "
                          f"or ep/ metrics in {', '.join(r.dir for r in runs)}")
@@ -349,15 +350,21 @@ def _draw_exploit(ax, exploits):
     ax.legend(fontsize=8)
 
 
-def _draw_series(ax, runs, colors, key, ylabel, step=False, title=None):
+def _draw_series(ax, runs, colors, key, ylabel, step=False, title=None, also=None):
+    """One metric per run; ``also`` is a second key drawn dashed (the same statistic over
+    the default-distribution evaluation episodes, ``eval/...``), where a run has it."""
     for run, color in zip(runs, colors, strict=True):
         x, y = run.series(key)
-        if not x.size:
-            continue
-        if step:
-            ax.step(x, y, where="post", color=color, lw=1.2, label=run.label)
-        else:
-            ax.plot(x, y, color=color, lw=1.2, label=run.label)
+        if x.size:
+            if step:
+                ax.step(x, y, where="post", color=color, lw=1.2, label=run.label)
+            else:
+                ax.plot(x, y, color=color, lw=1.2, label=run.label)
+        if also is not None:
+            xa, ya = run.series(also)
+            if xa.size:
+                ax.plot(xa, ya, color=color, lw=1.0, ls="--",
+                        label=f"{run.label}, episodes from rho_0")
     ax.set_title(title or key)
     ax.set_ylabel(ylabel)
     _steps_axis(ax)
