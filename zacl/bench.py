@@ -189,14 +189,13 @@ def main(args) -> int:
 
         print(f"zacl bench: error: --devices: must be >= 1, got {args.devices}", file=sys.stderr)
         return 2
-    expose_host_devices(args.devices)
-
     if args.env not in registered():
         import sys
 
         print(f"zacl bench: error: --env: unknown env {args.env!r} (registered: "
               f"{', '.join(registered())})", file=sys.stderr)
         return 2
+    expose_host_devices(args.devices)
     if not args.json:
         print(f"zacl bench: measuring {args.env} (figures as they come, summary at the end)",
               flush=True)

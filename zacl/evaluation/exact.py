@@ -303,8 +303,7 @@ class PursuitModel:
         """Move the probability of every joint action of ``team`` onto the lowest-indexed
         joint action with the same outcome (the team's next cells, which with the other
         team's cells fix the next state and the reward), so the observation is the outcome."""
-        sl = slice(0, self.team_sizes[0]) if team == 0 else slice(self.team_sizes[0], None)
-        cells = self.cells[:, sl]  # (S, k)
+        cells = self.cells[:, self.env.team_slices[team]]  # (S, k)
         acts = self.joint_actions(team)  # (B, k)
         new = self.moved_cell[cells[:, None, :], acts[None]]  # (S, B, k)
         key = new @ (self.num_cells ** np.arange(new.shape[-1] - 1, -1, -1))  # (S, B)
@@ -317,8 +316,7 @@ class PursuitModel:
     @staticmethod
     def _mixture_step(pi, q, nxt, rew, up_next, alpha_next, grid, chunk):
         """One backward step at the query beliefs ``q (Q, M)`` for every state."""
-        s_n, _, nb = nxt.shape
-        m = q.shape[1]
+        s_n, m = nxt.shape[0], q.shape[1]
         up = np.zeros((s_n, len(q)))
         alpha = np.zeros((s_n, len(q), m))
         for lo in range(0, s_n, chunk):

@@ -66,6 +66,45 @@ def versus_random(trainer, actor_params, key, episodes: int = 1000, play=None) -
     return out
 
 
+def _episode_fn(trainer, with_stats: bool = False):
+    """``one(key, p0, p1)``: one episode from the default initial distribution with sampled
+    actions of the two teams' actor parameters, to the end of the horizon or termination.
+    Returns the team returns (2,), and with ``with_stats`` also the env's ``ep/...``
+    statistics at the episode's last step (a dict of scalars)."""
+    from zacl.learner.mappo import sample_heads
+
+    env = trainer.env
+    names = []
+    if with_stats:
+        spec = jax.eval_shape(lambda s, a: env.step_env(jax.random.PRNGKey(0), s, a)[4],
+                              env.state_spec(), env.random_actions(jax.random.PRNGKey(0)))
+        names = [k for k in spec if k.startswith("ep/")]
+
+    def one(key, p0, p1):
+        k0, key = jax.random.split(key)
+        state = env.sample_initial_state(k0)
+
+        def step(carry, k):
+            state, ret, alive, last = carry
+            ka, ke = jax.random.split(k)
+            obs = env.observe(state)
+            acts = []
+            for i, (p, sl) in enumerate(zip((p0, p1), env.team_slices, strict=True)):
+                logits = trainer.actors[i].logits(p, obs[sl])
+                acts.append(sample_heads(jax.random.fold_in(ka, i), logits, trainer.dims))
+            nxt, r, term, trunc, info = env.step_env(ke, state, jnp.concatenate(acts, axis=0))
+            ret = ret + r * alive
+            ending = alive * (term | trunc).astype(jnp.float32)
+            last = {n: last[n] + ending * info[n].astype(jnp.float32) for n in names}
+            return (nxt, ret, alive - ending, last), None
+
+        init = (state, jnp.zeros((2,)), jnp.ones(()), {n: jnp.zeros(()) for n in names})
+        (_, ret, _, last), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
+        return (ret, last) if with_stats else ret
+
+    return one
+
+
 def make_matchup(trainer, episodes: int):
     """A jitted ``f(key, params0, params1) -> (episodes, 2)`` of per-episode team returns.
 
@@ -75,30 +114,7 @@ def make_matchup(trainer, episodes: int):
     distribution to the end of its horizon or termination. Stack the same parameters to play
     one policy pair; gather slots of a pool to play a mixture or a whole payoff matrix.
     """
-    from zacl.learner.mappo import sample_heads
-
-    env = trainer.env
-
-    def one(key, p0, p1):
-        k0, key = jax.random.split(key)
-        state = env.sample_initial_state(k0)
-
-        def step(carry, k):
-            state, ret, alive = carry
-            ka, ke = jax.random.split(k)
-            obs = env.observe(state)
-            acts = []
-            for i, (p, sl) in enumerate(zip((p0, p1), env.team_slices, strict=True)):
-                logits = trainer.actors[i].logits(p, obs[sl])
-                acts.append(sample_heads(jax.random.fold_in(ka, i), logits, trainer.dims))
-            nxt, r, term, trunc, _ = env.step_env(ke, state, jnp.concatenate(acts, axis=0))
-            ret = ret + r * alive
-            alive = alive * (1.0 - (term | trunc).astype(jnp.float32))
-            return (nxt, ret, alive), None
-
-        init = (state, jnp.zeros((2,)), jnp.ones(()))
-        (_, ret, _), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
-        return ret
+    one = _episode_fn(trainer)
 
     def play(key, params0, params1):
         return jax.vmap(one)(jax.random.split(key, episodes), params0, params1)
@@ -162,40 +178,12 @@ def make_episode_stats(trainer, episodes: int):
     detect hide-and-seek phases on the default distribution whatever the training
     curriculum plays (evaluation only: these steps are not training samples).
     """
-    from zacl.learner.mappo import sample_heads
-
-    env = trainer.env
+    one = jax.vmap(_episode_fn(trainer, with_stats=True), in_axes=(0, None, None))
 
     def one_seed(key, actor_params):
-        k0, key = jax.random.split(key)
-        state = jax.vmap(env.sample_initial_state)(jax.random.split(k0, episodes))
-        obs = jax.vmap(env.observe)(state)
-        spec = jax.eval_shape(lambda s, a: env.step_env(jax.random.PRNGKey(0), s, a)[4],
-                              jax.tree.map(lambda x: x[0], state),
-                              env.random_actions(jax.random.PRNGKey(0)))
-        names = [k for k in spec if k.startswith("ep/")]
-
-        def step(carry, k):
-            state, obs, ret, alive, last = carry
-            ka, ke = jax.random.split(k)
-            acts = []
-            for i, sl in enumerate(env.team_slices):
-                logits = trainer.actors[i].logits(actor_params[i], obs[:, sl])
-                acts.append(sample_heads(jax.random.fold_in(ka, i), logits, trainer.dims))
-            nxt, r, term, trunc, info = jax.vmap(env.step_env)(
-                jax.random.split(ke, episodes), state, jnp.concatenate(acts, axis=1))
-            ret = ret + r * alive[:, None]
-            ending = alive * (term | trunc).astype(jnp.float32)
-            last = {n: last[n] + ending * info[n].astype(jnp.float32) for n in names}
-            alive = alive - ending
-            return (nxt, jax.vmap(env.observe)(nxt), ret, alive, last), None
-
-        last0 = {n: jnp.zeros((episodes,)) for n in names}
-        init = (state, obs, jnp.zeros((episodes, 2)), jnp.ones((episodes,)), last0)
-        (_, _, ret, _, last), _ = jax.lax.scan(step, init,
-                                               jax.random.split(key, env.horizon))
+        ret, last = one(jax.random.split(key, episodes), actor_params[0], actor_params[1])
         out = {n: v.mean() for n, v in last.items()}
-        for i, name in enumerate(env.team_names):
+        for i, name in enumerate(trainer.env.team_names):
             out[f"{name}_return"] = ret[:, i].mean()
         return out
 
