@@ -451,8 +451,8 @@ class HideAndSeek(TeamEnv):
         m_a = cfg.agent_mass
         mass = jnp.asarray(self._obj_mass)
         hf = held_oh.astype(F32)
-        w_a = 1.0 / (m_a + jnp.sum(hf * mass[None, :], axis=1))  # (na,)
-        w_o = jnp.where(locked, 0.0, 1.0 / (mass + m_a * jnp.sum(hf, axis=0)))  # (no,)
+        w_a = 1.0 / (m_a + ph.fsum(hf * mass[None, :], 1))  # (na,)
+        w_o = jnp.where(locked, 0.0, 1.0 / (mass + m_a * ph.fsum(hf, 0)))  # (no,)
         o_pred = opos
         px, py = pos[:, 0], pos[:, 1]
         if no:
@@ -465,8 +465,8 @@ class HideAndSeek(TeamEnv):
             ws = w_o[:, None] + w_o[None, :]
             off = ~jnp.eye(no, dtype=bool)
             c = jnp.where((ov > 0) & (ws > 0) & off, ov / jnp.maximum(ws, 1e-9), 0.0)
-            ox = ox - w_o * jnp.sum(c * nx, axis=1)
-            oy = oy - w_o * jnp.sum(c * ny, axis=1)
+            ox = ox - w_o * ph.fsum(c * nx, 1)
+            oy = oy - w_o * ph.fsum(c * ny, 1)
         # 2. agent - object (height gated: an agent above the obstacle's top passes over it)
         if no:
             pen, nx, ny, qx = ph.disc_obb(px[:, None], py[:, None], r, ox[None, :],
@@ -482,10 +482,10 @@ class HideAndSeek(TeamEnv):
                                     zc < cfg.box_size - cfg.climb_tol)
             act = blocked & (pen > 0) & ~held_oh
             c = jnp.where(act, pen / (w_a[:, None] + w_o[None, :]), 0.0)
-            px = px + w_a * jnp.sum(c * nx, axis=1)
-            py = py + w_a * jnp.sum(c * ny, axis=1)
-            ox = ox - w_o * jnp.sum(c * nx, axis=0)
-            oy = oy - w_o * jnp.sum(c * ny, axis=0)
+            px = px + w_a * ph.fsum(c * nx, 1)
+            py = py + w_a * ph.fsum(c * ny, 1)
+            ox = ox - w_o * ph.fsum(c * nx, 0)
+            oy = oy - w_o * ph.fsum(c * ny, 0)
         # 3. agent - agent (only at overlapping heights)
         if na > 1:
             dx = px[None, :] - px[:, None]  # from i to j
@@ -495,33 +495,21 @@ class HideAndSeek(TeamEnv):
             off = ~jnp.eye(na, dtype=bool)
             act = (pen > 0) & (jnp.abs(z[:, None] - z[None, :]) < 2 * r) & off
             c = jnp.where(act, pen / ((w_a[:, None] + w_a[None, :]) * d), 0.0)
-            px = px - w_a * jnp.sum(c * dx, axis=1)
-            py = py - w_a * jnp.sum(c * dy, axis=1)
+            px = px - w_a * ph.fsum(c * dx, 1)
+            py = py - w_a * ph.fsum(c * dy, 1)
         # 4. objects against the inner walls (one by one) and the outer boundary
         xlo, xhi, ylo, yhi = walls
         if no:
-            ox, oy = _barrier(ox, oy)
-            for w in range(4):
-                wcx, wcy = 0.5 * (xlo[w] + xhi[w]), 0.5 * (ylo[w] + yhi[w])
-                whx, why = 0.5 * (xhi[w] - xlo[w]), 0.5 * (yhi[w] - ylo[w])
-                ov, nx, ny = ph.obb_obb(ox, oy, ocs, osn, h, h, wcx, wcy, 1.0, 0.0, whx, why)
-                c = jnp.where((ov > 0) & (w_o > 0), ov, 0.0)
-                ox, oy = _barrier(ox - c * nx, oy - c * ny)
+            ox, oy = ph.objects_walls(ox, oy, ocs, osn, h, w_o > 0, walls)
             ex, _ = ph.obb_extent(ocs, osn, h)
             ox = jnp.clip(ox, ph.LO + ex, ph.HI - ex)
             oy = jnp.clip(oy, ph.LO + ex, ph.HI - ex)
             # 5. a held object's correction moves its holder (kinematic attachment)
-            px = px + jnp.sum(hf * (ox - o_pred[:, 0])[None, :], axis=1)
-            py = py + jnp.sum(hf * (oy - o_pred[:, 1])[None, :], axis=1)
+            px = px + ph.fsum(hf * (ox - o_pred[:, 0])[None, :], 1)
+            py = py + ph.fsum(hf * (oy - o_pred[:, 1])[None, :], 1)
         # 6. agents against the inner walls (side memory) and the outer boundary
         active = z < cfg.wall_height - cfg.climb_tol
-        px, py = _barrier(px, py)
-        for w in range(4):
-            if w < 2:  # vertical pieces: along y, across x
-                py, px = ph.disc_wall(py, px, p0[:, 0], ylo[w], yhi[w], r, active)
-            else:
-                px, py = ph.disc_wall(px, py, p0[:, 1], xlo[w], xhi[w], r, active)
-            px, py = _barrier(px, py)
+        px, py = ph.discs_walls(px, py, p0, r, active, walls)
         px = jnp.clip(px, ph.LO + r, ph.HI - r)
         py = jnp.clip(py, ph.LO + r, ph.HI - r)
         pos = jnp.stack([px, py], axis=-1)
@@ -536,8 +524,8 @@ class HideAndSeek(TeamEnv):
         att = jnp.stack([pos[:, 0] + ax, pos[:, 1] + ay], axis=-1)  # (na, 2)
         hf = held_oh.astype(F32)
         any_h = jnp.any(held_oh, axis=0)
-        opos_h = jnp.sum(hf[:, :, None] * att[:, None, :], axis=0)
-        oang_h = jnp.sum(hf * (ang + gangle)[:, None], axis=0)
+        opos_h = ph.fsum(hf[:, :, None] * att[:, None, :], 0)
+        oang_h = ph.fsum(hf * (ang + gangle)[:, None], 0)
         opos = jnp.where(any_h[:, None], opos_h, opos)
         oang = jnp.where(any_h, oang_h, oang)
         return opos, oang
@@ -768,7 +756,7 @@ class HideAndSeek(TeamEnv):
                 # Coulomb floor friction on the displacement, after the contacts: a push
                 # weaker than friction does not move a box (no creeping)
                 dop = opos - o0
-                dn = jnp.sqrt(jnp.sum(dop * dop, axis=-1) + 1e-18)
+                dn = jnp.sqrt(ph.fsum(dop * dop, -1) + 1e-18)
                 fr = jnp.maximum(0.0, 1.0 - cfg.floor_decel * dt * dt / dn)
                 opos = jnp.where(frozen_obj[:, None], opos, o0 + dop * fr[:, None])
                 opos, oang = self._attach(pos, ang, held_oh, offset, gangle, opos, oang)
@@ -777,7 +765,7 @@ class HideAndSeek(TeamEnv):
             vel = (pos - p0) / dt
             # heights: climb the ramp, step onto tops, fall under gravity
             sup = self._support(pos, z, dpos, opos, oang, walls)
-            step = jnp.sqrt(jnp.sum(dpos * dpos, axis=-1))
+            step = jnp.sqrt(ph.fsum(dpos * dpos, -1))
             standing = vz >= 0.0
             snap = (sup >= z) | (standing & (z - sup <= step + 0.02))
             vz_f = vz - cfg.gravity * dt
@@ -932,21 +920,6 @@ class HideAndSeek(TeamEnv):
         """Positions in metres: agents, objects, door."""
         return jnp.concatenate([state.agent_pos.reshape(-1), state.obj_pos.reshape(-1),
                                 state.door_pos]).astype(F32)
-
-
-def _barrier(*lists):
-    """Materialise intermediate values (a fusion boundary).
-
-    XLA:CPU fuses the long Gauss-Seidel chains of the contact pass into one loop kernel whose
-    code re-evaluates shared sub-expressions, so its cost grows about 12x per chained wall
-    contact (seconds per step). ``optimization_barrier`` is dropped on CPU and a trip-count-1
-    loop is inlined; a product with the identity is not fused, so it cuts the chain for a
-    negligible cost.
-    """
-    flat, tree = jax.tree.flatten(lists)
-    st = jnp.stack(flat, axis=-1)
-    st = st @ jnp.asarray(np.eye(len(flat), dtype=np.float32))
-    return jax.tree.unflatten(tree, [st[..., i] for i in range(len(flat))])
 
 
 def _wrap(a):

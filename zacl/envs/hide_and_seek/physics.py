@@ -18,7 +18,12 @@ apart in proportion to inverse masses, and velocities are recomputed from the di
 
 from __future__ import annotations
 
+import functools
+import operator
+
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 # ---- fixed layout of the quadrant scenario (metres) ----------------------------------------
 FLOOR = 6.0
@@ -75,6 +80,24 @@ def wall_pieces(door_pos, half_gap: float):
 
 def in_room(x, y):
     return (x > ROOM_X0) & (y < ROOM_Y1)
+
+
+# jax 0.10's XLA:CPU hands a batched ``reduce`` over an axis of 2-3 entries to a library
+# (YNNPACK) kernel that costs more than the arithmetic around it: unrolled additions fuse into
+# the surrounding loop and the step runs 1.3x faster. On jax 0.12 the reduce is the faster
+# form (unrolled, the step is 1.4x slower). Measured at batch 4096 on the 2-core VM.
+_UNROLL_SUMS = jax.__version_info__ < (0, 11)
+
+
+def fsum(x, axis: int):
+    """Sum over a small static axis (the fastest form on this jax version, see above)."""
+    if not _UNROLL_SUMS:
+        return jnp.sum(x, axis=axis)
+    n = x.shape[axis]
+    if n == 0:
+        return jnp.zeros(x.shape[:axis % x.ndim] + x.shape[axis % x.ndim + 1:], x.dtype)
+    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(n)]
+    return functools.reduce(operator.add, parts)
 
 
 # ---- disc versus thin wall piece ------------------------------------------------------------
@@ -182,3 +205,48 @@ def obb_extent(cs, sn, half):
     """Half extents of an oriented square's axis-aligned bounding box."""
     e = half * (jnp.abs(cs) + jnp.abs(sn))
     return e, e
+
+
+# ---- all four inner wall pieces, one after another -------------------------------------------
+# The pieces are applied in sequence (Gauss-Seidel) inside a 4-trip loop. The loop body is a
+# fusion boundary: written as a Python loop, XLA:CPU fuses the chain of corrections into one
+# kernel that re-evaluates shared sub-expressions, and its cost grows about 12x per piece.
+_IS_VERTICAL = np.array([True, True, False, False])
+
+
+def objects_walls(ox, oy, cs, sn, half, movable, walls):
+    """Push oriented squares out of the four wall pieces (``walls`` as from
+    :func:`wall_pieces`); ``movable`` (no,) marks objects that may move."""
+    xlo, xhi, ylo, yhi = walls
+
+    def piece(c, w):
+        ox, oy = c
+        wxlo, wxhi, wylo, wyhi = w
+        ov, nx, ny = obb_obb(ox, oy, cs, sn, half, half, 0.5 * (wxlo + wxhi),
+                             0.5 * (wylo + wyhi), 1.0, 0.0, 0.5 * (wxhi - wxlo),
+                             0.5 * (wyhi - wylo))
+        d = jnp.where((ov > 0) & movable, ov, 0.0)
+        return (ox - d * nx, oy - d * ny), None
+
+    (ox, oy), _ = jax.lax.scan(piece, (ox, oy), (xlo, xhi, ylo, yhi))
+    return ox, oy
+
+
+def discs_walls(px, py, p0, radius, active, walls):
+    """Push discs (centres ``px, py``; ``p0`` the centres before this substep's move) out of
+    the four wall pieces; ``active`` marks discs low enough to hit a wall."""
+    xlo, xhi, ylo, yhi = walls
+    s0 = jnp.where(_IS_VERTICAL, ylo, xlo)
+    s1 = jnp.where(_IS_VERTICAL, yhi, xhi)
+
+    def piece(c, w):
+        px, py = c
+        vert, lo, hi = w
+        a = jnp.where(vert, py, px)  # along the piece
+        t = jnp.where(vert, px, py)  # across it
+        t_prev = jnp.where(vert, p0[:, 0], p0[:, 1])
+        a, t = disc_wall(a, t, t_prev, lo, hi, radius, active)
+        return (jnp.where(vert, t, a), jnp.where(vert, a, t)), None
+
+    (px, py), _ = jax.lax.scan(piece, (px, py), (jnp.asarray(_IS_VERTICAL), s0, s1))
+    return px, py
