@@ -376,6 +376,29 @@ def test_stored_states_were_visited(run):
     assert moving.mean() > 0.5
 
 
+def test_relative_score_divides_by_value_and_return_spread(run, env):
+    """``score_norm=relative``: each team's ensemble variance over (mean value^2 + the value
+    normaliser's variance), averaged over the teams; unchanged when values and returns are
+    scaled together."""
+    ts = run["states"][-1]
+    glob = _glob_batch(env)
+    tr = Trainer(env, dataclasses.replace(CFG, score_norm="relative"))
+    got = np.asarray(jax.jit(tr.variance_scores)(ts, glob))
+    want = []
+    for i in range(2):
+        v = np.asarray(tr._team_values(ts.critic_params[i], ts.vnorm[i], glob), np.float64)
+        std = float(ts.vnorm[i].stats()[1])
+        want.append(v.var(axis=0) / (v.mean(axis=0) ** 2 + std**2))
+    np.testing.assert_allclose(got, 0.5 * (want[0] + want[1]), rtol=1e-4)
+    plain = np.asarray(run["vscore"](ts, glob))
+    assert not np.allclose(got, plain)
+    vn0, vn1 = ts.vnorm
+    scaled = ts.replace(vnorm=tuple(ValueNorm(vn.mean * 4.0, vn.mean_sq * 16.0, vn.debias)
+                                    for vn in (vn0, vn1)))
+    np.testing.assert_allclose(np.asarray(jax.jit(tr.variance_scores)(scaled, glob)), got,
+                               rtol=1e-3)
+
+
 def test_buffer_scores_are_latest_ensemble_variance(run, env):
     ts = run["states"][-1]
     valid, _, states = _valid_buffer(ts.buffer)

@@ -83,3 +83,28 @@ def test_training_logs_phases_from_default_distribution_episodes(tmp_path):
         assert "phase/current" in rec
     # its own episodes, not the training episodes' numbers
     assert any(rec["eval/ep/seen_frac"] != rec["ep/seen_frac"] for rec in recs)
+
+
+def test_ramp_use_logs_success_from_default_distribution(tmp_path):
+    """Evaluation episodes run for any env with ``phase_eval_episodes > 0``: on Ramp-Use
+    (no phase detector) the log carries ``eval/ep/success``, the success rate from rho_0,
+    which a curriculum's training success rate is not."""
+    import json
+
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.train import Run, train
+
+    cfg = apply_overrides(TrainConfig.for_env("hide-and-seek-ramp-use", "zacl"), [
+        "network=mlp", "hidden=16", "num_envs=4", "minibatches=1", "epochs=1",
+        "iters_per_call=1", "phase_eval_episodes=5", "capacity=64"])
+    assert TrainConfig.for_env("hide-and-seek-ramp-use", "zacl").phase_eval_episodes == 64
+    run = Run(cfg, 1, 2 * 4 * 60, str(tmp_path / "ramp"))
+    train(run, progress=False, evaluate=False, log=lambda *a: None)
+    recs = [json.loads(x) for x in open(run.path("metrics.jsonl"))]
+    assert len(recs) == 2
+    for rec in recs:
+        succ = rec["eval/ep/success"]
+        assert succ * 5 == round(succ * 5) and 0.0 <= succ <= 1.0  # a fraction of 5 episodes
+        seeker = rec["eval/seeker_return"]
+        assert (seeker > 0) == (succ > 0)  # the seeker scores only on steps it sees
+        assert not any(k.startswith("phase/") for k in rec)

@@ -48,6 +48,34 @@ def test_combine_teams(team, want):
     np.testing.assert_allclose(np.asarray(cscores.combine_teams(per_team, team)), want)
 
 
+def test_relative_variance_hand_values():
+    # members 48, 50, 52: variance 8/3 around 50; members 1, 3, 2: variance 2/3 around 2
+    v = jnp.array([[48.0, 1.0], [50.0, 3.0], [52.0, 2.0]])
+    got = np.asarray(cscores.relative_variance(v, 10.0))
+    want = [(8.0 / 3.0) / (50.0**2 + 100.0), (2.0 / 3.0) / (2.0**2 + 100.0)]
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    # the plain variance ranks the large-value state first, the relative one the other
+    plain = np.asarray(cscores.ensemble_variance(v))
+    assert plain[0] > plain[1] and got[1] > got[0]
+
+
+def test_relative_variance_is_scale_free():
+    v = jax.random.normal(jax.random.PRNGKey(0), (3, 7)) * 4.0 + 1.0
+    a = cscores.relative_variance(v, 2.0)
+    b = cscores.relative_variance(v * 5.0, 10.0)  # returns and their spread both x5
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5)
+
+
+def test_score_norm_config_is_checked():
+    from zacl.config import ConfigError, TrainConfig, apply_overrides, validate
+
+    base = TrainConfig.for_env("predator-prey", "zacl")
+    assert base.score_norm == "none"  # the paper's score by default
+    validate(apply_overrides(base, ["score_norm=relative"]))
+    with pytest.raises(ConfigError, match="score_norm"):
+        validate(apply_overrides(base, ["score_norm=cv"]))
+
+
 def test_combine_teams_default_is_both():
     per_team = _f([[1.0], [5.0]])
     np.testing.assert_allclose(np.asarray(cscores.combine_teams(per_team)), [3.0])

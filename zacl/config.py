@@ -56,11 +56,12 @@ class TrainConfig:
     delta: float = 1.0
     score: str = "variance"  # variance | td | gae
     score_team: str = "both"  # both | team0 | team1
+    score_norm: str = "none"  # none (the paper's variance) | relative (variance / value^2)
     rescore: str = "latest"  # latest | running_average | stale
     max_insert: int = 256  # candidates accepted per iteration at most
     score_floor: float = 1e-8
     prior_states: int = 0  # easy-task prior: seed the buffer with this many env.easy states
-    phase_eval_episodes: int = 0  # phases from this many rho_0 episodes per log point (0: off)
+    phase_eval_episodes: int = 0  # rho_0 evaluation episodes per log point (0: off)
     # zero-sum schemes (SPEC 3)
     groups: int = 5  # opponent groups per learning team (fsp, pfsp, psro, exploit)
     pool_size: int = 20  # snapshots kept per team (fsp, pfsp)
@@ -138,13 +139,15 @@ KEY_HELP = {
     "delta": "minimum state distance for insertion",
     "score": "progress score: variance | td | gae",
     "score_team": "whose values score states: both | team0 | team1",
+    "score_norm": "variance score: none (the paper's) | relative (divided by the mean value "
+                  "squared plus the returns' variance; not the paper's)",
     "rescore": "stored scores each iteration: latest | running_average | stale",
     "max_insert": "most candidates accepted into the buffer per iteration",
     "score_floor": "added to every score when sampling from the buffer",
     "prior_states": "seed the buffer with this many easy states (env.easy_initial_state)",
-    "phase_eval_episodes": "hide-and-seek: detect phases on this many episodes from the "
-                           "default distribution per log point instead of the training ones "
-                           "(0 = training episodes)",
+    "phase_eval_episodes": "play this many episodes per seed from the default distribution "
+                           "at every log point (logged as eval/...; hide-and-seek detects "
+                           "its phases on them; 0 = off)",
     "groups": "opponent groups per learning team (fsp, pfsp, psro, exploit)",
     "pool_size": "past snapshots kept per team (fsp, pfsp)",
     "pool_kind": "fsp/pfsp pool: ring (the latest pool_size) | reservoir (uniform history)",
@@ -228,7 +231,7 @@ def apply_overrides(cfg: TrainConfig, items: list[str]) -> TrainConfig:
 
 def validate(cfg: TrainConfig) -> None:
     """Raise :class:`ConfigError` naming the first bad option."""
-    from zacl.curriculum.scores import SCORE_TEAMS, SCORES
+    from zacl.curriculum.scores import SCORE_NORMS, SCORE_TEAMS, SCORES
 
     if cfg.algo not in ALGOS:
         raise ConfigError("--algo", f"unknown algo {cfg.algo!r} (choose from {', '.join(ALGOS)})")
@@ -241,7 +244,7 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.rollout_len < 0:
         raise ConfigError("--set rollout_len", "must be >= 0 (0 = env horizon)")
     if cfg.phase_eval_episodes < 0:
-        raise ConfigError("--set phase_eval_episodes", "must be >= 0 (0 = training episodes)")
+        raise ConfigError("--set phase_eval_episodes", "must be >= 0 (0 = off)")
     if cfg.ensemble < 0:
         raise ConfigError("--set ensemble", "must be >= 1 (0 = by algo)")
     if not 0.0 <= cfg.p_exp <= 1.0:
@@ -256,6 +259,8 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("--set gamma", "gamma and gae_lambda must lie in [0, 1]")
     if cfg.score not in SCORES:
         raise ConfigError("--set score", f"must be one of {', '.join(SCORES)}")
+    if cfg.score_norm not in SCORE_NORMS:
+        raise ConfigError("--set score_norm", f"must be one of {', '.join(SCORE_NORMS)}")
     if cfg.score_team not in SCORE_TEAMS:
         raise ConfigError("--set score_team", f"must be one of {', '.join(SCORE_TEAMS)}")
     if cfg.rescore not in ("latest", "running_average", "stale"):

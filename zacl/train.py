@@ -293,8 +293,8 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
     from zacl.evaluation.phases import detector_for
 
     phases = detector_for(run.env)
-    phase_eval = None
-    if phases is not None and run.cfg.phase_eval_episodes > 0:
+    phase_eval = None  # evaluation episodes from rho_0 (any env; the phases read them)
+    if run.cfg.phase_eval_episodes > 0:
         from zacl.evaluation.play import make_episode_stats
 
         phase_eval = make_episode_stats(run.trainer, run.cfg.phase_eval_episodes)

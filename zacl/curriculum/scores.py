@@ -9,12 +9,27 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 SCORES = ("variance", "td", "gae")
+SCORE_NORMS = ("none", "relative")
 SCORE_TEAMS = ("both", "team0", "team1")
 
 
 def ensemble_variance(values):
     """``values``: (m, ...) de-normalised predictions of the m critics -> (...) variance."""
     return jnp.var(values, axis=0)
+
+
+def relative_variance(values, scale):
+    """Ensemble disagreement relative to the value's size (``score_norm=relative``):
+    ``Var_i V_i(s) / (mean_i V_i(s)^2 + scale^2)`` with ``values`` (m, ...) and ``scale``
+    the spread of returns (the value normaliser's standard deviation).
+
+    Not the paper's score. The plain variance grows with the value's magnitude, so states
+    of large return (an episode already won) can dominate the buffer; divided by the squared
+    value, a disagreement counts by its size relative to what is at stake. ``scale`` keeps
+    states of near-zero value from dividing by zero.
+    """
+    mean = jnp.mean(values, axis=0)
+    return jnp.var(values, axis=0) / (mean * mean + scale * scale)
 
 
 def combine_teams(per_team, score_team: str = "both"):

@@ -555,10 +555,14 @@ class Trainer:
 
     def variance_scores(self, ts: TrainState, glob):
         """ZACL's score of states with global inputs ``glob`` (..., global_dim)."""
-        per_team = jnp.stack([
-            cscores.ensemble_variance(self._team_values(ts.critic_params[i], ts.vnorm[i], glob))
-            for i in range(2)])
-        return cscores.combine_teams(per_team, self.cfg.score_team)
+        per_team = []
+        for i in range(2):
+            values = self._team_values(ts.critic_params[i], ts.vnorm[i], glob)
+            if self.cfg.score_norm == "relative":
+                per_team.append(cscores.relative_variance(values, ts.vnorm[i].stats()[1]))
+            else:
+                per_team.append(cscores.ensemble_variance(values))
+        return cscores.combine_teams(jnp.stack(per_team), self.cfg.score_team)
 
     def update_buffer(self, ts: TrainState, traj: Transition, raw_scores, key):
         cfg, env = self.cfg, self.env
