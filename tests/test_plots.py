@@ -102,6 +102,26 @@ def test_plot_runs_hide_and_seek_phases(tmp_path):
     check_png(out, min_w=900, min_h=600)
 
 
+def test_constant_episode_statistics_are_named_not_drawn(tmp_path):
+    from zacl.viz.plots import _Run, episode_panels
+
+    a = make_run(tmp_path / "a", teams=("hider", "seeker"), phases=True,
+                 extra={"ep/box_locks": 0.0, "ep/hiders_in_room_frac": 1.0})
+    b = make_run(tmp_path / "b", teams=("hider", "seeker"), phases=True,
+                 extra={"ep/box_locks": 0.0, "ep/hiders_in_room_frac": 0.5})
+    runs = [_Run(str(a), None), _Run(str(b), None)]
+    drawn, constant = episode_panels(runs)
+    assert constant == {"ep/box_locks": 0.0}  # 1.0 in one run, 0.5 in the other: drawn
+    assert drawn == ["ep/box_moves", "ep/seeker_max_height", "ep/hiders_in_room_frac"]
+    # an evaluation value that differs keeps the panel
+    c = make_run(tmp_path / "c", teams=("hider", "seeker"), phases=True,
+                 extra={"ep/box_locks": 0.0, "eval/ep/box_locks": 1.0})
+    assert "ep/box_locks" in episode_panels([_Run(str(c), None)])[0]
+    out = tmp_path / "p.png"
+    plot_runs([str(a), str(b)], str(out))
+    check_png(out, min_w=900, min_h=600)
+
+
 def test_missing_metrics_names_the_file(tmp_path):
     run = tmp_path / "norun"
     run.mkdir()

@@ -241,9 +241,7 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
     if any(r.keys_with_prefix("phase/current") for r in runs):
         panels.append(lambda ax: _draw_series(ax, runs, colors, "phase/current",
                                               "hide-and-seek phase (0-4)", step=True))
-    ep_keys: list[str] = []
-    for run in runs:
-        ep_keys += [k for k in run.keys_with_prefix("ep/") if k not in ep_keys]
+    ep_keys, constant = episode_panels(runs)
     for key in ep_keys:
         panels.append(lambda ax, key=key: _draw_series(ax, runs, colors, key,
                                                        key[len("ep/"):].replace("_", " ")
@@ -267,11 +265,34 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
         ax.set_visible(False)
     seeds = sorted({r.num_seeds() for r in runs})
     band = "; lines: mean over seeds, bands: min-max over seeds" if seeds[-1] > 1 else ""
-    fig.suptitle(f"{', '.join(r.label for r in runs)}  (seeds per run: "
-                 f"{', '.join(str(s) for s in seeds)}{band})", fontsize=10)
+    title = (f"{', '.join(r.label for r in runs)}  (seeds per run: "
+             f"{', '.join(str(s) for s in seeds)}{band})")
+    if constant:
+        import textwrap
+
+        title += "\n" + textwrap.fill("constant in every run, not drawn: " + ", ".join(
+            f"{k[len('ep/'):]} = {v:g}" for k, v in constant.items()), width=60 * ncols)
+    fig.suptitle(title, fontsize=10)
     os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
     fig.savefig(out_png)
     return out_png
+
+
+def episode_panels(runs) -> tuple[list[str], dict[str, float]]:
+    """The ``ep/...`` statistics to draw, and those left out because they hold one value in
+    every record of every run, training and evaluation episodes alike (e.g. box statistics
+    of the Ramp-Use task, which has no box): ``(keys, {key: value})``."""
+    keys: list[str] = []
+    for run in runs:
+        keys += [k for k in run.keys_with_prefix("ep/") if k not in keys]
+    drawn, constant = [], {}
+    for key in keys:
+        vals = np.concatenate([r.series(k)[1] for r in runs for k in (key, f"eval/{key}")])
+        if vals.size and np.all(vals == vals[0]):
+            constant[key] = float(vals[0])
+        else:
+            drawn.append(key)
+    return drawn, constant
 
 
 def _steps_axis(ax):
