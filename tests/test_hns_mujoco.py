@@ -94,7 +94,8 @@ def test_free_running_speed_matches_mujoco():
 
 def test_pushing_a_box_and_its_slide_match_mujoco():
     """From contact, full force for 8 steps, then none: the box's speed while pushed and the
-    distance it slides on once released."""
+    distance it slides on once released. (This env's push runs about 9% behind; the cause,
+    probably the one projection pass per substep, is not isolated.)"""
     agent_x, box_x = 0.45, 0.85  # touching
     force = np.r_[np.ones(8), np.zeros(T - 8)]
     _, _, x_mj, v_mj = _mujoco_run(agent_x, box_x, force)
@@ -114,8 +115,9 @@ def test_pushing_a_box_and_its_slide_match_mujoco():
 
 
 def test_a_box_pushed_into_the_wall_stops_at_its_face_as_in_mujoco():
-    """A run-up of 0.55 m, then full force into the vertical inner wall: in both engines the
-    box comes to rest against the wall face and the agent against the box."""
+    """Full force from 5 cm behind the box, whose front is 0.75 m from the vertical inner
+    wall: in both engines the box comes to rest against the wall face and the agent against
+    the box."""
     door = (3.1, 2.6)  # a door on the vertical wall, away from the push (the wall spans y=1.5)
     ax_mj, _, x_mj, v_mj = _mujoco_run(1.6, 2.05, np.ones(T), wall=True)
     ax_env, _, x_env, v_env = _env_run(1.6, 2.05, [10] * T, door=door)

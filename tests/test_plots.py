@@ -117,6 +117,10 @@ def test_constant_episode_statistics_are_named_not_drawn(tmp_path):
     c = make_run(tmp_path / "c", teams=("hider", "seeker"), phases=True,
                  extra={"ep/box_locks": 0.0, "eval/ep/box_locks": 1.0})
     assert "ep/box_locks" in episode_panels([_Run(str(c), None)])[0]
+    # one record says nothing about constancy: drawn
+    d = make_run(tmp_path / "d", teams=("hider", "seeker"), phases=True, iters=1,
+                 extra={"ep/box_locks": 0.0})
+    assert "ep/box_locks" in episode_panels([_Run(str(d), None)])[0]
     out = tmp_path / "p.png"
     plot_runs([str(a), str(b)], str(out))
     check_png(out, min_w=900, min_h=600)

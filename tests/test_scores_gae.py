@@ -74,6 +74,9 @@ def test_score_norm_config_is_checked():
     validate(apply_overrides(base, ["score_norm=relative"]))
     with pytest.raises(ConfigError, match="score_norm"):
         validate(apply_overrides(base, ["score_norm=cv"]))
+    validate(apply_overrides(base, ["score=td"]))
+    with pytest.raises(ConfigError, match="variance only"):  # TD scores ignore it: refused
+        validate(apply_overrides(base, ["score=td", "score_norm=relative"]))
 
 
 def test_combine_teams_default_is_both():

@@ -56,7 +56,7 @@ class TrainConfig:
     delta: float = 1.0
     score: str = "variance"  # variance | td | gae
     score_team: str = "both"  # both | team0 | team1
-    score_norm: str = "none"  # none (the paper's variance) | relative (variance / value^2)
+    score_norm: str = "none"  # none (the paper's) | relative: var / (mean^2 + return var)
     rescore: str = "latest"  # latest | running_average | stale
     max_insert: int = 256  # candidates accepted per iteration at most
     score_floor: float = 1e-8
@@ -140,7 +140,8 @@ KEY_HELP = {
     "score": "progress score: variance | td | gae",
     "score_team": "whose values score states: both | team0 | team1",
     "score_norm": "variance score: none (the paper's) | relative (divided by the mean value "
-                  "squared plus the returns' variance; not the paper's)",
+                  "squared plus the returns' variance; not the paper's; easy-prior states "
+                  "enter with score 1 until rescored)",
     "rescore": "stored scores each iteration: latest | running_average | stale",
     "max_insert": "most candidates accepted into the buffer per iteration",
     "score_floor": "added to every score when sampling from the buffer",
@@ -261,6 +262,9 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("--set score", f"must be one of {', '.join(SCORES)}")
     if cfg.score_norm not in SCORE_NORMS:
         raise ConfigError("--set score_norm", f"must be one of {', '.join(SCORE_NORMS)}")
+    if cfg.score_norm != "none" and cfg.score != "variance":
+        raise ConfigError("--set score_norm", f"applies to score=variance only, got "
+                                              f"score={cfg.score}")
     if cfg.score_team not in SCORE_TEAMS:
         raise ConfigError("--set score_team", f"must be one of {', '.join(SCORE_TEAMS)}")
     if cfg.rescore not in ("latest", "running_average", "stale"):

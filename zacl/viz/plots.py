@@ -12,9 +12,10 @@ one figure with, as the data allow:
 - exploitability: the best-response learning curve of every ``exploit.json`` with its final
   mean +- std;
 - hide-and-seek: the current phase (``phase/current``) and every ``ep/...`` episode
-  statistic (training episodes solid; where logged, the phase-evaluation episodes from the
+  statistic (training episodes solid; where logged, the evaluation episodes from the
   default distribution, ``eval/ep/...``, dashed), with dotted vertical lines where each
-  phase was first reached (``phase/<name>_step``).
+  phase was first reached (``phase/<name>_step``). A statistic that holds one value in
+  every record of every run (at least 2 records each) is named in the title instead.
 
 :func:`plot_table1` draws our exploitability per method beside the paper's numbers.
 
@@ -281,14 +282,16 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
 def episode_panels(runs) -> tuple[list[str], dict[str, float]]:
     """The ``ep/...`` statistics to draw, and those left out because they hold one value in
     every record of every run, training and evaluation episodes alike (e.g. box statistics
-    of the Ramp-Use task, which has no box): ``(keys, {key: value})``."""
+    of the Ramp-Use task, which has no box): ``(keys, {key: value})``. A run with fewer than
+    2 records of a statistic keeps it drawn (one value says nothing about constancy)."""
     keys: list[str] = []
     for run in runs:
         keys += [k for k in run.keys_with_prefix("ep/") if k not in keys]
     drawn, constant = [], {}
     for key in keys:
-        vals = np.concatenate([r.series(k)[1] for r in runs for k in (key, f"eval/{key}")])
-        if vals.size and np.all(vals == vals[0]):
+        per_run = [r.series(key)[1] for r in runs]
+        vals = np.concatenate(per_run + [r.series(f"eval/{key}")[1] for r in runs])
+        if min(v.size for v in per_run) >= 2 and np.all(vals == vals[0]):
             constant[key] = float(vals[0])
         else:
             drawn.append(key)

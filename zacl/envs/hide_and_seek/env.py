@@ -498,7 +498,6 @@ class HideAndSeek(TeamEnv):
             px = px - w_a * ph.fsum(c * dx, 1)
             py = py - w_a * ph.fsum(c * dy, 1)
         # 4. objects against the inner walls (one by one) and the outer boundary
-        xlo, xhi, ylo, yhi = walls
         if no:
             ox, oy = ph.objects_walls(ox, oy, ocs, osn, h, w_o > 0, walls)
             ex, _ = ph.obb_extent(ocs, osn, h)

@@ -1,8 +1,9 @@
 """Planar rigid-body contacts with a 2.5D height layer for the hide-and-seek quadrant game.
 
-Every function here works on one environment (small fixed-size arrays, Python loops only over
-the handful of entities, unrolled at trace time) and is batched by the caller with
-``jax.vmap``. Geometry (metres, the floor is ``[0, 6]^2``):
+Every function here works on one environment (small fixed-size arrays; Python loops over
+the handful of entities, unrolled at trace time, and 4-trip ``lax.scan``s over the wall
+pieces) and is batched by the caller with ``jax.vmap``. Geometry (metres, the floor is
+``[0, 6]^2``):
 
 - the outer walls are a hard boundary: centres are clamped into the playable area
   ``[0.15, 5.85]^2`` (minus each body's half extent);
