@@ -355,7 +355,7 @@ def test_calibrated_speed_and_push_distance():
     v_inf = (cfg.max_speed / cfg.speed_tau - cfg.floor_decel * m) * cfg.speed_tau
     tau_push = cfg.speed_tau * (1 + m)
     np.testing.assert_allclose(v_inf, 3.9, rtol=1e-6)
-    np.testing.assert_allclose(bv[7], v_inf * (1 - np.exp(-8 * cfg.dt / tau_push)), rtol=0.1)
+    np.testing.assert_allclose(bv[7], v_inf * (1 - np.exp(-8 * cfg.dt / tau_push)), rtol=0.05)
     slide = nxt.obj_pos[-1, 0, 0] - nxt.obj_pos[8, 0, 0]
     np.testing.assert_allclose(slide, bv[8] ** 2 / (2 * cfg.floor_decel), rtol=0.25, atol=0.03)
     # half force cannot overcome the box's floor friction: it creeps to a halt

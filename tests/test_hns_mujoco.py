@@ -94,23 +94,24 @@ def test_free_running_speed_matches_mujoco():
 
 def test_pushing_a_box_and_its_slide_match_mujoco():
     """From contact, full force for 8 steps, then none: the box's speed while pushed and the
-    distance it slides on once released. (This env's push runs about 9% behind; the cause,
-    probably the one projection pass per substep, is not isolated.)"""
+    distance it slides on once released. (Before agents touching an object integrated their
+    drag with explicit Euler, this env's push ran 9% behind MuJoCo here.)"""
     agent_x, box_x = 0.45, 0.85  # touching
     force = np.r_[np.ones(8), np.zeros(T - 8)]
     _, _, x_mj, v_mj = _mujoco_run(agent_x, box_x, force)
     _, _, x_env, v_env = _env_run(agent_x, box_x, [10] * 8 + [5] * (T - 8))
-    # pushed: MuJoCo follows the analytic two-body curve (v_inf 3.9 m/s, time constant
-    # 0.6 s); this env runs up to 12% behind it (measured 9% at step 8)
+    # pushed: both follow the analytic two-body curve (v_inf 3.9 m/s, time constant 0.6 s)
     cfg = _env().cfg
     t = np.arange(1, 9) * cfg.dt
     analytic = 3.9 * (1 - np.exp(-t / 0.6))
     np.testing.assert_allclose(v_mj[3:8], analytic[3:], rtol=0.05)
-    np.testing.assert_allclose(v_env[3:8], v_mj[3:8], rtol=0.12)
-    # released: both slide on and stop under the same Coulomb law, v^2 / (2 * 10 m/s^2)
+    np.testing.assert_allclose(v_env[3:8], v_mj[3:8], rtol=0.05)
+    # released: both slide on and stop under the Coulomb law, v^2 / (2 * 10 m/s^2) (MuJoCo's
+    # soft friction slides about 6% further, this env's discrete substeps about 5% less)
+    coulomb = 1.0 / (2 * cfg.floor_decel)
     slide_mj, slide_env = x_mj[-1] - x_mj[7], x_env[-1] - x_env[7]
-    np.testing.assert_allclose(slide_mj / v_mj[7] ** 2, slide_env / v_env[7] ** 2, rtol=0.1)
-    np.testing.assert_allclose(slide_env, v_env[7] ** 2 / (2 * cfg.floor_decel), rtol=0.05)
+    np.testing.assert_allclose(slide_mj / v_mj[7] ** 2, coulomb, rtol=0.08)
+    np.testing.assert_allclose(slide_env / v_env[7] ** 2, coulomb, rtol=0.08)
     assert abs(v_mj[-1]) < 0.01 and v_env[-1] == 0.0
 
 

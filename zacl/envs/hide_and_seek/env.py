@@ -736,8 +736,23 @@ class HideAndSeek(TeamEnv):
 
         def substep(_, carry):
             pos, vel, ang, w, z, vz, opos, ovel, oang, ow = carry
-            # exponential Euler: the linear-drag velocity is exact at the substep's end
-            vel = vel * decay_v + acc * (cfg.speed_tau * (1.0 - decay_v))
+            # Free agents: exponential Euler, the linear-drag velocity is exact at the
+            # substep's end. An agent touching a movable object it may push: explicit Euler.
+            # The contact then shares the velocity gain with the object, and the exact
+            # single-body decay would under-count the drive of the pair (a push from contact
+            # ran 9% behind the analytic two-body curve and MuJoCo at 8 steps).
+            vel_exp = vel * decay_v + acc * (cfg.speed_tau * (1.0 - decay_v))
+            if no:
+                pen0, *_ = ph.disc_obb(pos[:, 0][:, None], pos[:, 1][:, None],
+                                       cfg.agent_radius, opos[None, :, 0], opos[None, :, 1],
+                                       jnp.cos(oang)[None, :], jnp.sin(oang)[None, :],
+                                       self.half)
+                pushing = jnp.any((pen0 > -_TOUCH) & ~frozen_obj[None, :] & ~held_oh,
+                                  axis=1)
+                vel_eul = vel + (acc - vel / cfg.speed_tau) * dt
+                vel = jnp.where(pushing[:, None], vel_eul, vel_exp)
+            else:
+                vel = vel_exp
             w = w * decay_w + alpha * (cfg.turn_tau * (1.0 - decay_w))
             p0 = pos
             pos = pos + vel * dt
@@ -919,6 +934,9 @@ class HideAndSeek(TeamEnv):
         """Positions in metres: agents, objects, door."""
         return jnp.concatenate([state.agent_pos.reshape(-1), state.obj_pos.reshape(-1),
                                 state.door_pos]).astype(F32)
+
+
+_TOUCH = 5e-3  # an agent within this of an object's face counts as pushing it (metres)
 
 
 def _wrap(a):
