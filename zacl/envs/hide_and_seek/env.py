@@ -735,27 +735,18 @@ class HideAndSeek(TeamEnv):
         decay_w = float(np.exp(-dt / cfg.turn_tau))
 
         def substep(_, carry):
-            pos, vel, ang, w, z, vz, opos, ovel, oang, ow = carry
+            pos, vel, ang, w, z, vz, opos, ovel, oang, ow, pushing = carry
             # Free agents: exponential Euler, the linear-drag velocity is exact at the
-            # substep's end. An agent touching a movable object it may push: explicit Euler.
-            # The contact then shares the velocity gain with the object, and the exact
-            # single-body decay would under-count the drive of the pair (a push from contact
-            # ran 9% behind the analytic two-body curve and MuJoCo at 8 steps).
-            vel_exp = vel * decay_v + acc * (cfg.speed_tau * (1.0 - decay_v))
-            if no:
-                pen0, *_ = ph.disc_obb(pos[:, 0][:, None], pos[:, 1][:, None],
-                                       cfg.agent_radius, opos[None, :, 0], opos[None, :, 1],
-                                       jnp.cos(oang)[None, :], jnp.sin(oang)[None, :],
-                                       self.half)
-                pushing = jnp.any((pen0 > -_TOUCH) & ~frozen_obj[None, :] & ~held_oh,
-                                  axis=1)
-                vel_eul = vel + (acc - vel / cfg.speed_tau) * dt
-                vel = jnp.where(pushing[:, None], vel_eul, vel_exp)
-            else:
-                vel = vel_exp
+            # substep's end. An agent in contact (a contact corrected its move in the last
+            # substep, or it touches a movable object at the step's start): explicit Euler.
+            # The contact shares the velocity gain with what it pushes, and the exact
+            # single-body decay would under-count the pair's drive (a push from contact ran
+            # 9% behind the analytic two-body curve and MuJoCo at 8 steps).
+            vel = jnp.where(pushing[:, None], vel + (acc - vel / cfg.speed_tau) * dt,
+                            vel * decay_v + acc * (cfg.speed_tau * (1.0 - decay_v)))
             w = w * decay_w + alpha * (cfg.turn_tau * (1.0 - decay_w))
             p0 = pos
-            pos = pos + vel * dt
+            pos = p_move = pos + vel * dt
             ang = ang + w * dt
             o0, oa0 = opos, oang
             if no:
@@ -766,6 +757,7 @@ class HideAndSeek(TeamEnv):
             dpos = pos - p0
             pos, opos, oang = self._contacts(pos, p0, z, opos, oang, walls, held_oh, locked,
                                              dpos)
+            pushing = ph.fsum((pos - p_move) ** 2, -1) > _TOUCH**2
             if no:
                 # Coulomb floor friction on the displacement, after the contacts: a push
                 # weaker than friction does not move a box (no creeping)
@@ -787,13 +779,18 @@ class HideAndSeek(TeamEnv):
             landed = z_f <= sup
             z = jnp.where(snap, sup, z_f)
             vz = jnp.where(snap | landed, 0.0, vz_f)
-            return pos, vel, ang, w, z, vz, opos, ovel, oang, ow
+            return pos, vel, ang, w, z, vz, opos, ovel, oang, ow, pushing
 
+        if no:  # touching (within _TOUCH of) a movable object at the step's start
+            pushing = ph.fany((dist <= cfg.agent_radius + _TOUCH) & ~frozen_obj[None, :]
+                              & ~held_oh & (z < 0.05)[:, None], 1)
+        else:
+            pushing = jnp.zeros((na,), bool)
         carry = (pos, state.agent_vel, ang, state.agent_angvel, z, state.agent_vz, opos,
-                 state.obj_vel, oang, state.obj_angvel)
+                 state.obj_vel, oang, state.obj_angvel, pushing)
         carry = jax.lax.fori_loop(0, cfg.n_substeps, substep, carry,
                                   unroll=cfg.unroll_substeps)
-        pos, vel, ang, w, z, vz, opos, ovel, oang, ow = carry
+        pos, vel, ang, w, z, vz, opos, ovel, oang, ow, _ = carry
 
         nxt = state.replace(agent_pos=pos, agent_vel=vel, agent_angle=_wrap(ang),
                             agent_angvel=w, agent_z=z, agent_vz=vz, held=held,
@@ -936,7 +933,7 @@ class HideAndSeek(TeamEnv):
                                 state.door_pos]).astype(F32)
 
 
-_TOUCH = 5e-3  # an agent within this of an object's face counts as pushing it (metres)
+_TOUCH = 5e-3  # an agent within this of an object at a step's start is pushing it (metres)
 
 
 def _wrap(a):

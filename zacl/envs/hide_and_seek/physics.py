@@ -101,6 +101,16 @@ def fsum(x, axis: int):
     return functools.reduce(operator.add, parts)
 
 
+def fany(x, axis: int):
+    """``jnp.any`` over a small static axis as a chain of ``|`` (a batched boolean reduce
+    over 2-3 entries is a kernel of its own on XLA:CPU; the ors fuse with their inputs)."""
+    n = x.shape[axis]
+    if n == 0:
+        return jnp.zeros(x.shape[:axis % x.ndim] + x.shape[axis % x.ndim + 1:], bool)
+    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(n)]
+    return functools.reduce(operator.or_, parts)
+
+
 # ---- disc versus thin wall piece ------------------------------------------------------------
 def disc_wall(a, t, t_prev, s0, s1, radius, active):
     """Push a disc out of one wall piece (a capsule along the wall's axis).
