@@ -131,6 +131,19 @@ def test_initial_state_distribution():
         env.check_state(jax.tree.map(lambda x, b=b: x[b], states))
 
 
+@pytest.mark.parametrize("shape,axis", [((3, 2), 1), ((3, 2), 0), ((4, 3, 2), -1),
+                                        ((4, 3, 2), 1), ((3, 0), 1), ((3, 1), 1)])
+def test_small_axis_reductions_match_numpy(shape, axis):
+    """``physics.fsum`` / ``fany`` (unrolled on jax 0.10) equal ``jnp.sum`` / ``jnp.any``."""
+    x = np.random.default_rng(0).normal(size=shape).astype(np.float32)
+    np.testing.assert_allclose(np.asarray(physics.fsum(jnp.asarray(x), axis)),
+                               x.sum(axis=axis), rtol=1e-6, atol=1e-6)
+    b = x > 0.3
+    got = np.asarray(physics.fany(jnp.asarray(b), axis))
+    assert got.dtype == bool
+    np.testing.assert_array_equal(got, b.any(axis=axis))
+
+
 # ---- walls, door, boxes ------------------------------------------------------------------
 def test_walls_stop_agents_and_the_door_lets_them_through():
     env = _env()

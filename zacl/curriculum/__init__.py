@@ -2,11 +2,11 @@
 
 from zacl.curriculum.buffer import StateBuffer, init_buffer, insert, rescore, sample_indices
 from zacl.curriculum.scores import (
-                                   SCORE_NORMS,
-                                   SCORES,
-                                   combine_teams,
-                                   ensemble_variance,
-                                   relative_variance,
+    SCORE_NORMS,
+    SCORES,
+    combine_teams,
+    ensemble_variance,
+    relative_variance,
 )
 
 __all__ = ["SCORES", "SCORE_NORMS", "StateBuffer", "combine_teams", "ensemble_variance",

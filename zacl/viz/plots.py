@@ -29,6 +29,7 @@ import glob
 import json
 import math
 import os
+import textwrap
 from collections.abc import Sequence
 
 import numpy as np
@@ -269,8 +270,6 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
     title = (f"{', '.join(r.label for r in runs)}  (seeds per run: "
              f"{', '.join(str(s) for s in seeds)}{band})")
     if constant:
-        import textwrap
-
         title += "\n" + textwrap.fill("constant in every run, not drawn: " + ", ".join(
             f"{k[len('ep/'):]} = {v:g}" for k, v in constant.items()), width=60 * ncols)
     fig.suptitle(title, fontsize=10)

@@ -90,25 +90,28 @@ def in_room(x, y):
 _UNROLL_SUMS = jax.__version_info__ < (0, 11)
 
 
+def _unrolled(x, axis: int, op, empty):
+    """Reduce ``x`` over a small static axis as a chain of ``op`` (``empty``: the value for a
+    zero-size axis)."""
+    n = x.shape[axis]
+    if n == 0:
+        ax = axis % x.ndim
+        return jnp.full(x.shape[:ax] + x.shape[ax + 1:], empty)
+    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(n)]
+    return functools.reduce(op, parts)
+
+
 def fsum(x, axis: int):
     """Sum over a small static axis (the fastest form on this jax version, see above)."""
     if not _UNROLL_SUMS:
         return jnp.sum(x, axis=axis)
-    n = x.shape[axis]
-    if n == 0:
-        return jnp.zeros(x.shape[:axis % x.ndim] + x.shape[axis % x.ndim + 1:], x.dtype)
-    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(n)]
-    return functools.reduce(operator.add, parts)
+    return _unrolled(x, axis, operator.add, jnp.zeros((), x.dtype))
 
 
 def fany(x, axis: int):
     """``jnp.any`` over a small static axis as a chain of ``|`` (a batched boolean reduce
     over 2-3 entries is a kernel of its own on XLA:CPU; the ors fuse with their inputs)."""
-    n = x.shape[axis]
-    if n == 0:
-        return jnp.zeros(x.shape[:axis % x.ndim] + x.shape[axis % x.ndim + 1:], bool)
-    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(n)]
-    return functools.reduce(operator.or_, parts)
+    return _unrolled(x, axis, operator.or_, False)
 
 
 # ---- disc versus thin wall piece ------------------------------------------------------------
