@@ -62,6 +62,7 @@ def hand_buffer(scores, valid, capacity=None):
         vecs=jnp.stack([3.0 * jnp.arange(k), jnp.zeros(k)], -1).astype(jnp.float32),
         scores=jnp.asarray(scores, jnp.float32),
         valid=jnp.asarray(valid, bool),
+        born=jnp.zeros((k,), jnp.int32),
     )
 
 

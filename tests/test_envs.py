@@ -362,10 +362,9 @@ def test_jit_and_vmap_match_single_eager(name):
         np.testing.assert_allclose(vglobal[b], env.global_state(s), rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(vsv[b], env.state_vector(s), rtol=1e-6, atol=1e-6)
         obs0, st0 = env.reset(keys[b])
-        if isinstance(env, PredatorPrey):
-            _assert_tree_equal(_index(vreset[1], b), st0)
-        else:  # spawns resolved by float projection passes: batched and eager agree to ulps
-            _assert_tree_close(_index(vreset[1], b), st0)
+        # spawns scaled into boxes (predator-prey) or resolved by float projection passes
+        # (hide-and-seek): batched and eager agree to ulps (XLA fuses multiply-adds)
+        _assert_tree_close(_index(vreset[1], b), st0)
         np.testing.assert_allclose(vreset[0][b], obs0, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(vrts[0][b], env.observe(s), rtol=1e-6, atol=1e-6)
         _assert_tree_equal(_index(vrts[1], b), s)
@@ -472,8 +471,10 @@ def test_pp_default_layout():
     assert env.team_sizes == (3, 1)
     assert env.team_names == ("predator", "prey")
     assert env.num_agents == 4 and env.num_actions == 5
-    assert env.horizon == 80 and env.cfg.arena_size == 1.0
-    assert env.obs_dim == 7 * 6 and env.global_dim == 7 * 6 and env.state_vector_dim == 12
+    assert env.horizon == 80 and env.cfg.arena_size == 2.0  # MPE's [-1, 1]^2
+    # state vector: 6 entity positions and 4 agent velocities
+    assert env.obs_dim == 7 * 6 and env.global_dim == 7 * 6 and env.state_vector_dim == 20
+    assert env.cfg.valid_spawns and env.cfg.state_velocities
     assert env.cfg.hard_boundary and env.cfg.catch_reward == "any"
 
 
@@ -482,10 +483,11 @@ def test_pp_counts_are_parameters():
     assert env.team_sizes == (2, 2) and env.num_agents == 4
     state = env.sample_initial_state(jax.random.PRNGKey(0))
     assert state.pos.shape == (7, 2) and state.vel.shape == (7, 2)
-    assert env.obs_dim == 49 and env.global_dim == 49 and env.state_vector_dim == 14
+    assert env.obs_dim == 49 and env.global_dim == 49 and env.state_vector_dim == 22
     assert env.observe(state).shape == (4, 49)
     assert env.global_state(state).shape == (49,)
-    assert env.state_vector(state).shape == (14,)
+    assert env.state_vector(state).shape == (22,)
+    assert make("predator-prey", num_obstacles=3, state_velocities=False).state_vector_dim == 14
     res = jax.jit(env.step)(jax.random.PRNGKey(1), state, jnp.array([1, 2, 3, 4]), state)
     assert res.obs.shape == (4, 49) and res.reward.shape == (2,)
     assert res.state.pos.shape == (7, 2)
@@ -521,7 +523,8 @@ def test_pp_observation_self_first(pp_name):
     g = np.asarray(env.global_state(state)).reshape(ne, 7)
     np.testing.assert_array_equal(g[:, :2], pos)
     np.testing.assert_array_equal(g[:, 2:4], vel)
-    np.testing.assert_array_equal(env.state_vector(state), pos.reshape(-1))
+    np.testing.assert_array_equal(env.state_vector(state),
+                                  np.concatenate([pos.reshape(-1), vel[:na].reshape(-1)]))
 
 
 def test_pp_step_truncation_and_reset_direct(pp_name):
@@ -631,9 +634,9 @@ def test_pp_sacl_variant():
     assert np.all(np.abs(obst) <= half)
     for b in range(0, 512, 128):
         env.check_state(_index(states, b))
-    # the paper variant's default spawns are different (centred, small arena)
+    # the paper variant's default spawns are different (centred, MPE's [-1, 1]^2 arena)
     paper = make("predator-prey").sample_initial_state(jax.random.PRNGKey(0))
-    assert np.abs(np.asarray(paper.pos)).max() <= 0.5
+    assert np.abs(np.asarray(paper.pos)).max() <= 1.0
 
 
 def test_pp_hard_boundary_keeps_agents_inside(pp_name):
@@ -759,3 +762,43 @@ def test_pp_hard_boundary_zeroes_outward_velocity_at_wall(axis, sign):
         p, v = np.asarray(state.pos[0]), np.asarray(state.vel[0])
         np.testing.assert_allclose(p[axis], sign * lim, atol=1e-6)
         assert v[axis] * sign <= 0, f"step {k + 1}: pos {p}, outward velocity {v}"
+
+
+@pytest.mark.parametrize("name", ["predator-prey", "predator-prey-sacl"])
+def test_pp_spawns_are_valid(name):
+    """No agent overlaps an obstacle or another agent at the start, so no prey starts
+    caught; without ``valid_spawns`` the independent draws do overlap (the sampler matters)."""
+    def overlaps(env, states):
+        pos = np.asarray(states.pos)
+        na = env.num_agents
+        size = np.concatenate([_agent_sizes(env), np.full(env.cfg.num_obstacles,
+                                                          env.cfg.obstacle_size)])
+        d = np.linalg.norm(pos[:, :na, None] - pos[:, None], axis=-1)
+        clash = d <= size[:na, None] + size[None]
+        clash[:, np.arange(na), np.arange(na)] = False
+        return clash.any(axis=(1, 2))
+
+    keys = jax.random.split(jax.random.PRNGKey(3), 20000)
+    env = make(name)
+    states = jax.jit(jax.vmap(env.sample_initial_state))(keys)
+    assert not overlaps(env, states).any()
+    assert bool(jnp.all(jax.vmap(env.start_is_clear)(states)))
+    for b in range(0, 20000, 4000):
+        env.check_state(_index(states, b))
+    old = make(name, valid_spawns=False)
+    assert overlaps(old, jax.jit(jax.vmap(old.sample_initial_state))(keys)).mean() > 0.1
+    # spread over the arena as before: every agent is found in every quadrant (uniform)
+    if name == "predator-prey":
+        pos = np.asarray(states.pos)
+        for a in range(env.num_agents):
+            assert len({tuple(x) for x in np.sign(pos[:, a])}) == 4
+
+
+def test_pp_legacy_kwargs_rebuild_v01():
+    """Run directories of zacl 0.1 rebuild their env: side-1 arena, old sampler, positions."""
+    env = make("predator-prey", **make("predator-prey").legacy_kwargs())
+    assert env.cfg.arena_size == 1.0 and env.state_vector_dim == 12
+    s = env.sample_initial_state(jax.random.PRNGKey(0))
+    assert np.abs(np.asarray(s.pos)).max() <= 0.5
+    assert make("predator-prey-sacl").legacy_kwargs() == {"valid_spawns": False,
+                                                          "state_velocities": False}

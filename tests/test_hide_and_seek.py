@@ -98,7 +98,7 @@ def test_layout_and_attributes():
         np.testing.assert_array_equal(obs[i, f:3 * f].reshape(2, f), feats[others])
     assert env.global_state(s).shape == (env.global_dim,)
     sv = np.asarray(env.state_vector(s))
-    assert sv.shape == (env.state_vector_dim,) == (12,)
+    assert sv.shape == (env.state_vector_dim,) == (41,)
     np.testing.assert_array_equal(sv[:6], np.asarray(s.agent_pos).reshape(-1))
     counts = make("hide-and-seek", num_hiders=3, num_seekers=2, num_boxes=2, num_ramps=0)
     assert counts.team_sizes == (3, 2)
@@ -129,6 +129,120 @@ def test_initial_state_distribution():
     assert 0.3 < on_v.mean() < 0.7
     for b in (0, 7, 100):
         env.check_state(jax.tree.map(lambda x, b=b: x[b], states))
+
+
+# ---- the curriculum's state vector ------------------------------------------------------
+RAMP_USE = "hide-and-seek-ramp-use"
+
+
+@pytest.mark.parametrize("name", ["hide-and-seek", RAMP_USE])
+def test_state_vector_components(name):
+    from zacl.envs.hide_and_seek import env as hns
+
+    env = _env(name)
+    names = env.state_vector_names
+    assert len(names) == env.state_vector_dim == len(set(names))
+    s = env.sample_initial_state(jax.random.PRNGKey(3))
+    sv = np.asarray(env.state_vector(s))
+    assert sv.shape == (env.state_vector_dim,) and sv.dtype == np.float32
+    np.testing.assert_array_equal(sv, np.asarray(jax.jit(env.state_vector)(s)))
+    scale = env.cfg.state_scale
+    assert scale == (2.0 if name == RAMP_USE else 1.0)
+    col = {n: i for i, n in enumerate(names)}
+    np.testing.assert_allclose(sv[:2 * env.num_agents], scale * np.asarray(s.agent_pos).ravel())
+    # a seeker's velocity counts as the distance covered in STATE_VELOCITY_TIME
+    seeker = env.cfg.num_hiders
+    moved = np.asarray(env.state_vector(s.replace(agent_vel=s.agent_vel.at[seeker, 0].add(2.0))))
+    want = np.zeros_like(sv)
+    want[col[f"agent{seeker}_vx"]] = scale * 2.0 * hns.STATE_VELOCITY_TIME
+    np.testing.assert_allclose(moved - sv, want, atol=1e-5)
+    # a locked object is a flag's length away from the unlocked one
+    locked = np.asarray(env.state_vector(s.replace(lock_team=s.lock_team.at[0].set(1))))
+    assert math.isclose(np.linalg.norm(locked - sv), scale * hns.STATE_FLAG_LENGTH,
+                        rel_tol=1e-5)
+    other_door = s.replace(door_pos=jnp.asarray([physics.WALL_C, 0.9], jnp.float32))
+    dv = np.asarray(env.state_vector(other_door)) - sv
+    if name == RAMP_USE:
+        # no door in Ramp-Use: its (random, meaningless) door_pos must not enter the vector,
+        # nor anything about the still hider beyond its position
+        assert not env.cfg.door and not any(n.startswith("door") for n in names)
+        np.testing.assert_array_equal(dv, 0.0)
+        assert {n for n in names if n.startswith("agent0")} == {"agent0_x", "agent0_y"}
+        assert "obj0_locked_by_hider" not in names
+        assert env.state_vector_dim == 17
+    else:
+        assert names[-2:] == ("door_x", "door_y")
+        assert np.count_nonzero(dv) > 0 and np.all(dv[:-2] == 0.0)
+        # a square box looks the same a quarter turn on: so does its state vector
+        turned = s.replace(obj_angle=s.obj_angle.at[0].add(math.pi / 2))
+        np.testing.assert_allclose(env.state_vector(turned), sv, atol=1e-5)
+        ramp_turned = s.replace(obj_angle=s.obj_angle.at[1].add(math.pi / 2))
+        assert np.linalg.norm(np.asarray(env.state_vector(ramp_turned)) - sv) > 1.0
+    # zacl 0.1's positions-only vector, for run directories made before env parameters
+    # were recorded
+    old = make(name, **env.legacy_kwargs())
+    osv = np.asarray(old.state_vector(s))
+    assert old.state_vector_dim == osv.shape[0] == 2 * (env.num_agents + env.num_objects + 1)
+    np.testing.assert_array_equal(osv, np.concatenate(
+        [np.asarray(s.agent_pos).ravel(), np.asarray(s.obj_pos).ravel(), np.asarray(s.door_pos)]))
+    with pytest.raises(ValueError):
+        make(name, state_features="velocities")
+    with pytest.raises(ValueError):
+        make(name, state_scale=0.0)
+
+
+def _greedy_packing(v, delta):
+    """Greedy packing of the rows of ``v`` (in their order) at ``delta``: a row is kept if
+    it is farther than ``delta`` from every kept row (``benchmarks/buffer_packing.py``, chunked
+    here the same way)."""
+    v = np.asarray(v, np.float64)
+    kept = np.zeros((0, v.shape[1]))
+
+    def d2(a, b):
+        return np.sum(a * a, 1)[:, None] + np.sum(b * b, 1)[None, :] - 2.0 * a @ b.T
+
+    for lo in range(0, len(v), 512):
+        c = v[lo:lo + 512]
+        if len(kept):
+            c = c[np.min(d2(c, kept), axis=1) > delta**2]
+        close = d2(c, c) <= delta**2
+        acc = np.zeros(len(c), bool)
+        for i in range(len(c)):
+            acc[i] = not np.any(acc & close[i])
+        kept = np.concatenate([kept, c[acc]])
+    return len(kept)
+
+
+@pytest.mark.parametrize("name", ["hide-and-seek", RAMP_USE])
+def test_random_policy_states_fill_the_buffer(name):
+    """At the env's default delta (2.0), random-policy visited states must be spread enough
+    for a buffer of K = 10,000 to fill: 5,000 of them pack about 2,500 (the full
+    measurement, benchmarks/buffer_packing.py with 50,000 states: 25,178 in hide-and-seek and
+    23,537 in Ramp-Use). The positions-only vector of zacl 0.1 packed 2,846 and 302 of
+    50,000 (about 300 and 50 of these 5,000)."""
+    env = _env(name)
+    delta = env.config_defaults["delta"]
+    assert delta == 2.0 and env.config_defaults["capacity"] == 10000
+    rollouts = -(-5000 // env.horizon)
+
+    def episode(k):
+        k0, kr = jax.random.split(k)
+
+        def body(s, kk):
+            ka, ks = jax.random.split(kk)
+            nxt = env.step_env(ks, s, env.random_actions(ka))[0]
+            return nxt, nxt
+
+        return jax.lax.scan(body, env.sample_initial_state(k0),
+                            jax.random.split(kr, env.horizon))[1]
+
+    traj = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(7), rollouts))
+    states = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), traj)
+    order = np.random.default_rng(0).permutation(rollouts * env.horizon)
+    vecs = np.asarray(jax.vmap(env.state_vector)(states))[order]
+    assert _greedy_packing(vecs, delta) >= 2000
+    old = make(name, **env.legacy_kwargs())
+    assert _greedy_packing(np.asarray(jax.vmap(old.state_vector)(states))[order], delta) < 1000
 
 
 @pytest.mark.parametrize("shape,axis", [((3, 2), 1), ((3, 2), 0), ((4, 3, 2), -1),

@@ -334,9 +334,14 @@ def test_rollout_restarts_from_buffer_states(run, env):
     pos = np.asarray(traj.state.pos)[1:][starts]
     vel = np.asarray(traj.state.vel)[1:][starts]
     _, _, bstates = _valid_buffer(ts.buffer)
-    rows = _match_rows(pos, bstates.pos)
+    # match on positions and velocities: with velocities in the state vector, two stored
+    # states may share positions (agents pinned in corners) and differ in velocity
+    both = np.concatenate([pos.reshape(len(pos), -1), vel.reshape(len(vel), -1)], 1)
+    bboth = np.concatenate([bstates.pos.reshape(len(bstates.pos), -1),
+                            bstates.vel.reshape(len(bstates.vel), -1)], 1)
+    rows = _match_rows(both, bboth)
     assert np.all(rows >= 0), "an automatic reset did not come from the buffer"
-    np.testing.assert_allclose(vel, bstates.vel[rows], atol=1e-6)
+    np.testing.assert_allclose(pos, bstates.pos[rows], atol=1e-6)
     # Starts are counted where they are played: the ones at the beginning of the rollout
     # (envs whose episode ended on the previous rollout's last step) and those inside it.
     n_starts = done[:-1].sum() + np.asarray(ts.fresh).sum()
@@ -461,3 +466,22 @@ def test_multi_head_actions_learn_and_sum_log_probs():
         ts, metrics = jax.jit(tr.iterate)(tr.init(jax.random.PRNGKey(1)))
         assert tr.actors[0].net.out == 5  # logits of both heads, concatenated
         assert np.isfinite(float(metrics["row/policy_loss"]))
+
+
+def test_own_ensemble_targets_change_only_the_critics(env):
+    """``ensemble_targets=own``: each member regresses on the GAE return of its own value.
+    The actors learn from the ensemble-mean advantage either way, so one update from the
+    same state gives the same actors and different critics."""
+    out = {}
+    for mode in ("shared", "own"):
+        tr = Trainer(env, dataclasses.replace(CFG, ensemble_targets=mode))
+        ts = jax.jit(tr.init)(jax.random.PRNGKey(0))
+        out[mode], _ = jax.jit(tr.iterate)(ts)
+    a, b = out["shared"], out["own"]
+    for x, y in zip(jax.tree.leaves(a.actor_params), jax.tree.leaves(b.actor_params),
+                    strict=True):
+        np.testing.assert_array_equal(x, y)
+    diff = max(float(jnp.abs(x - y).max()) for x, y in
+               zip(jax.tree.leaves(a.critic_params), jax.tree.leaves(b.critic_params),
+                   strict=True))
+    assert diff > 1e-6

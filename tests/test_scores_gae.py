@@ -268,3 +268,31 @@ def test_value_norm_jits():
     f = jax.jit(lambda vn, x: vn.update(x).normalize(x))
     out = f(ValueNorm.create(), _f([1.0, 2.0, 3.0]))
     np.testing.assert_allclose(np.asarray(out), [-np.sqrt(1.5), 0.0, np.sqrt(1.5)], rtol=1e-3)
+
+
+def test_rank_correlation_is_spearman_over_the_mask():
+    from zacl.curriculum.scores import rank_correlation
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=60)
+    y = x + rng.normal(size=60)
+    mask = np.ones(60, bool)
+    mask[45:] = False
+    y[45:] = -1e6  # masked-out entries must not count
+
+    def ranks(v):
+        return np.argsort(np.argsort(v)).astype(float)
+
+    rx, ry = ranks(x[:45]), ranks(y[:45])
+    want = np.corrcoef(rx, ry)[0, 1]
+    got = float(rank_correlation(jnp.asarray(x), jnp.asarray(y), jnp.asarray(mask)))
+    assert abs(got - want) < 1e-5 and got > 0.3
+    # monotone transforms do not change it; a reversed order gives -1
+    assert abs(float(rank_correlation(jnp.asarray(x), jnp.exp(jnp.asarray(x)),
+                                      jnp.asarray(mask))) - 1.0) < 1e-6
+    assert abs(float(rank_correlation(jnp.asarray(x), -jnp.asarray(x),
+                                      jnp.asarray(mask))) + 1.0) < 1e-6
+    # too few entries or a constant side: 0
+    few = np.zeros(60, bool)
+    few[:2] = True
+    assert float(rank_correlation(jnp.asarray(x), jnp.asarray(y), jnp.asarray(few))) == 0.0

@@ -91,6 +91,62 @@ def test_checkpoint_refuses_other_config(resumed_pair, tmp_path):
         checkpoint.load(os.path.join(a, "checkpoint.npz"), other.init_state())
 
 
+def test_v01_run_directory_loads_with_its_old_env(resumed_pair, tmp_path):
+    """A run written by zacl 0.1 (no env_params in config.json, no buffer ages in the
+    checkpoint) loads with the env of that time and resumes; a run whose recorded env
+    parameters this version cannot rebuild is refused naming the parameter."""
+    import shutil
+
+    a, _, _ = resumed_pair
+    old = tmp_path / "old"
+    legacy = ["env.arena_size=1.0", "env.valid_spawns=false", "env.state_velocities=false"]
+    run01 = Run(fast_cfg(), 2, 2 * 8 * 16, str(old))
+    train(run01, progress=False, evaluate=False)
+    # what 0.1 wrote: the user's env_kwargs only (here none), no env_params
+    rec = json.loads((old / "config.json").read_text())
+    assert rec["env_params"]["arena_size"] == 2.0
+    # ... and its checkpoint came from the 0.1 env: retrain it with those parameters
+    shutil.rmtree(old)
+    train(Run(fast_cfg(extra=legacy), 2, 2 * 8 * 16, str(old)), progress=False,
+          evaluate=False)
+    rec["total_steps"] = 2 * 8 * 16
+    del rec["env_params"]
+    (old / "config.json").write_text(json.dumps(rec))
+    # a 0.1 checkpoint: the same arrays without the buffer's insertion iterations
+    with np.load(old / "checkpoint.npz", allow_pickle=False) as z:
+        paths = list(z["__paths__"])
+        leaves = {p: z[f"leaf{i:05d}"] for i, p in enumerate(paths)}
+        meta = str(z["__meta__"])
+    keep = [p for p in paths if not p.endswith(".born")]
+    assert len(keep) == len(paths) - 1
+    arrays = {f"leaf{i:05d}": leaves[p] for i, p in enumerate(keep)}
+    np.savez(old / "checkpoint.npz", __paths__=np.array(keep), __meta__=np.array(meta),
+             **arrays)
+    run = load_run(str(old))
+    assert run.env.cfg.arena_size == 1.0 and not run.env.cfg.valid_spawns
+    assert run.env.state_vector_dim == 12
+    assert run.cfg.env_kwargs == {"horizon": 12, "arena_size": 1.0, "valid_spawns": False,
+                                  "state_velocities": False}
+    # its buffer vectors (12 wide) do not fit a 0.2 env: the rebuilt env is what loads them
+    from zacl.train import load_state
+
+    ts, _ = load_state(run)
+    assert ts.buffer.vecs.shape[-1] == 12 and np.all(np.asarray(ts.buffer.born) == 0)
+    # and it resumes
+    train(load_run(str(old), 4 * 8 * 16), resume=True, progress=False, evaluate=False)
+    assert json.loads((old / "summary.json").read_text())["env_steps"] == 4 * 8 * 16
+    # recorded parameters that differ from what this version builds: one clear refusal
+    rec = json.loads((a / "config.json").read_text())
+    rec["env_params"]["contact_margin"] = 0.5
+    bad = tmp_path / "bad"
+    shutil.copytree(a, bad)
+    (bad / "config.json").write_text(json.dumps(rec))
+    from zacl.train import RunDirError
+
+    with pytest.raises(RunDirError, match="contact_margin"):
+        load_run(str(bad))
+
+
 def test_checkpoint_is_not_pickle(resumed_pair):
     a, _, _ = resumed_pair
     with np.load(os.path.join(a, "checkpoint.npz"), allow_pickle=False) as z:

@@ -3,7 +3,7 @@
 import os as _os
 from importlib import metadata as _metadata
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def _jaxlib_older_than(major: int, minor: int) -> bool:

@@ -43,17 +43,30 @@ def save(path: str, tree, meta: dict | None = None) -> None:
         raise
 
 
-def load(path: str, template):
-    """Read a checkpoint into the structure of ``template``; returns ``(tree, meta)``."""
+def load(path: str, template, optional: tuple[str, ...] = ()):
+    """Read a checkpoint into the structure of ``template``; returns ``(tree, meta)``.
+
+    Leaves of ``template`` whose key path ends in one of ``optional`` (e.g. ``".born"``)
+    may be missing from the file (written by an older version): they are filled with
+    zeros of the template's shape and dtype.
+    """
     with np.load(path, allow_pickle=False) as z:
         paths = list(z["__paths__"])
         meta = json.loads(str(z["__meta__"]))
-        leaves = [z[f"leaf{i:05d}"] for i in range(len(paths))]
+        stored = {p: z[f"leaf{i:05d}"] for i, p in enumerate(paths)}
     items, treedef = _flatten(template)
-    if [p for p, _ in items] != paths:
+    want_paths = [p for p, _ in items]
+    missing = [p for p in want_paths if p not in stored]
+    if (any(not p.endswith(optional) for p in missing) if optional else missing) or (
+            [p for p in want_paths if p in stored] != paths):
         raise ValueError(f"{path}: checkpoint structure does not match this configuration")
-    for (p, want), got in zip(items, leaves, strict=True):
+    leaves = []
+    for p, want in items:
+        got = stored.get(p)
+        if got is None:
+            got = np.zeros(want.shape, want.dtype)
         if want.shape != got.shape or want.dtype != got.dtype:
             raise ValueError(f"{path}: {p} is {got.dtype}{got.shape}, expected "
                              f"{want.dtype}{want.shape}")
+        leaves.append(got)
     return jax.tree_util.tree_unflatten(treedef, leaves), meta

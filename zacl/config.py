@@ -49,6 +49,7 @@ class TrainConfig:
     heads: int = 4  # attention: heads
     attn_blocks: int = 1  # attention: residual self-attention blocks
     ensemble: int = 0  # critics per team; 0 = by algo (zacl 3, mappo 1)
+    ensemble_targets: str = "shared"  # shared (GAE of the ensemble mean) | own (per member)
     # ZACL curriculum (paper Table 2, SPEC 2)
     curriculum: bool | None = None  # None = by algo (on for zacl, off for mappo)
     p_exp: float = 0.7
@@ -133,6 +134,8 @@ KEY_HELP = {
     "heads": "attention: number of heads (must divide embed)",
     "attn_blocks": "attention: residual self-attention blocks",
     "ensemble": "critics per team (0 = 3 with the variance curriculum, else 1)",
+    "ensemble_targets": "critic targets: shared (every member regresses on the GAE return "
+                        "of the ensemble mean) | own (each member on its own value's)",
     "curriculum": "state-buffer curriculum on/off (none = by algo; also --curriculum)",
     "p_exp": "probability that an episode starts from the buffer",
     "capacity": "buffer capacity K",
@@ -267,6 +270,9 @@ def validate(cfg: TrainConfig) -> None:
                                               f"score={cfg.score}")
     if cfg.score_team not in SCORE_TEAMS:
         raise ConfigError("--set score_team", f"must be one of {', '.join(SCORE_TEAMS)}")
+    if cfg.ensemble_targets not in ("shared", "own"):
+        raise ConfigError("--set ensemble_targets", f"must be shared or own, got "
+                          f"{cfg.ensemble_targets!r}")
     if cfg.rescore not in ("latest", "running_average", "stale"):
         raise ConfigError("--set rescore", "must be latest, running_average or stale")
     if not cfg.hidden or any(h < 1 for h in cfg.hidden):

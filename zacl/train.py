@@ -125,7 +125,18 @@ class Run:
         return {"zacl_version": __version__, "config": dataclasses.asdict(self.cfg),
                 "seeds": self.seeds, "total_steps": self.total_steps,
                 "steps_per_iteration": self.trainer.steps_per_iteration,
-                "frozen": list(self.frozen) if self.frozen is not None else None}
+                "frozen": list(self.frozen) if self.frozen is not None else None,
+                "env_params": env_params(self.env)}
+
+
+def env_params(env) -> dict | None:
+    """Every parameter of ``env`` (its config dataclass as a dict), or None."""
+    cfg = getattr(env, "cfg", None)
+    return dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else None
+
+
+def _jsonable(x):
+    return list(x) if isinstance(x, tuple) else x
 
 
 def check_new_run_dir(out: str) -> None:
@@ -143,6 +154,23 @@ def load_run(out: str, total_steps: int | None = None) -> Run:
     with open(cpath) as f:
         rec = json.load(f)
     cfg = TrainConfig.from_dict(rec["config"])
+    env_kwargs = dict(cfg.env_kwargs)
+    saved = rec.get("env_params")
+    if saved is None:
+        # A run made before env parameters were recorded (v0.1): rebuild its env with the
+        # defaults of that time where they have changed since.
+        old = getattr(make(cfg.env, **env_kwargs), "legacy_kwargs", dict)()
+        env_kwargs = {**old, **env_kwargs}
+    cfg = dataclasses.replace(cfg, env_kwargs=env_kwargs)
+    now = env_params(make(cfg.env, **env_kwargs))
+    if saved is not None and now is not None:
+        # A parameter added since the run was made is taken at its default (new parameters
+        # default to the old behaviour, or their env's legacy_kwargs says otherwise).
+        diff = sorted(k for k in saved if _jsonable(saved[k]) != _jsonable(now.get(k)))
+        if diff:
+            what = ", ".join(f"{k}: run {saved.get(k)!r}, now {now.get(k)!r}" for k in diff)
+            raise RunDirError(f"RUN_DIR: {out} was made with other {cfg.env} parameters "
+                              f"({what}); this zacl version cannot rebuild its env")
     frozen = tuple(rec["frozen"]) if rec.get("frozen") else None
     return Run(cfg, rec["seeds"], total_steps or rec["total_steps"], out, frozen=frozen)
 
@@ -150,7 +178,9 @@ def load_run(out: str, total_steps: int | None = None) -> Run:
 def load_state(run: Run):
     """The checkpointed (vmapped) training state of ``run`` and its meta dict."""
     try:
-        ts, meta = checkpoint.load(run.path(CKPT_FILE), jax.eval_shape(run.init_state))
+        # Buffers of runs made before v0.2 have no insertion iterations (their age reads 0).
+        ts, meta = checkpoint.load(run.path(CKPT_FILE), jax.eval_shape(run.init_state),
+                                   optional=(".born",))
     except (OSError, ValueError, KeyError) as e:
         raise RunDirError(f"RUN_DIR: cannot read {run.path(CKPT_FILE)} ({e}); was it written "
                           "by another zacl version?") from None
@@ -272,7 +302,7 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
     template = run.init_state()
     done_iters, wall_before = 0, 0.0
     if resume:
-        ts, meta = checkpoint.load(run.path(CKPT_FILE), template)
+        ts, meta = checkpoint.load(run.path(CKPT_FILE), template, optional=(".born",))
         ts = run._place(jax.tree.map(jnp.asarray, ts))
         done_iters, wall_before = int(meta["iteration"]), float(meta["wall_s"])
         _truncate_metrics(run.path(METRICS_FILE), done_iters)

@@ -28,6 +28,7 @@ class StateBuffer:
     vecs: jax.Array  # (K, d) state vectors for the distance test
     scores: jax.Array  # (K,) -inf where empty
     valid: jax.Array  # (K,) bool
+    born: jax.Array  # (K,) int32: the iteration at which each state entered
 
     @property
     def capacity(self) -> int:
@@ -50,6 +51,7 @@ def init_buffer(example_state, vec_dim: int, capacity: int) -> StateBuffer:
         vecs=jnp.zeros((capacity, vec_dim), jnp.float32),
         scores=jnp.full((capacity,), -jnp.inf, jnp.float32),
         valid=jnp.zeros((capacity,), bool),
+        born=jnp.zeros((capacity,), jnp.int32),
     )
 
 
@@ -77,13 +79,14 @@ def _sq_dists(a, b):
 
 
 def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert: int,
-           mask=None):
+           mask=None, now=0):
     """Offer N candidates (``states`` leaves with leading N, ``vecs`` (N, d)).
 
     ``scores`` is either an (N,) array or a function mapping a batch of candidate states
     (leading axis ``min(max_insert, N)``) to their scores; the function form scores only the
     candidates that passed the distance test, which is much cheaper when N is large.
     ``mask`` (N,) marks the candidates that may be offered at all (e.g. non-terminal ones).
+    ``now`` (the iteration) is recorded as the entering states' ``born``.
     Returns ``(new_buffer, n_inserted)`` where ``n_inserted`` counts candidates accepted by
     the distance test (some may be evicted at once if their score is the lowest).
     """
@@ -118,14 +121,55 @@ def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert
                          rank_key)
     _, keep = jax.lax.top_k(rank_key, buf.capacity)
     pool_states = jax.tree.map(lambda s, x: jnp.concatenate([s, x]), buf.states, chosen_states)
+    born = jnp.concatenate([buf.born, jnp.full((c,), now, jnp.int32)])
     new_buf = StateBuffer(
         states=jax.tree.map(lambda x: x[keep], pool_states),
         vecs=jnp.concatenate([buf.vecs, cv])[keep],
         scores=pool_scores[keep],
         valid=pool_valid[keep],
+        born=born[keep],
     )
     new_buf = new_buf.replace(scores=jnp.where(new_buf.valid, new_buf.scores, -jnp.inf))
     return new_buf, jnp.sum(accepted.astype(jnp.int32))
+
+
+def sample_weights(buf: StateBuffer, floor: float = 1e-8):
+    """The (unnormalised) sampling weight of every slot: ``max(score, 0) + floor`` where
+    valid, 0 where empty."""
+    return jnp.where(buf.valid, jnp.maximum(buf.scores, 0.0) + floor, 0.0)
+
+
+def diagnostics(buf: StateBuffer, now, floor: float = 1e-8, ref_vecs=None, ref_vecs2=None):
+    """What shows the buffer at work (all scalars):
+
+    - ``fill``: share of the capacity in use;
+    - ``ess``: effective sample size of the sampling weights, ``(sum w)^2 / sum w^2``, and
+      ``ess_frac``, the same over the number of stored states (1 = uniform sampling);
+    - ``age_stored``: mean iterations since insertion of the stored states, and
+      ``age_sampled``: the same under the sampling distribution;
+    - with ``ref_vecs`` and ``ref_vecs2`` (two independent draws of default-start state
+      vectors): ``rho0_dist``, the mean distance from a stored state to its nearest
+      ``ref_vecs`` draw over the same for a ``ref_vecs2`` draw. About 1 while the buffer holds
+      states like rho_0's, larger as it moves away.
+    """
+    w = sample_weights(buf, floor)
+    size = jnp.sum(buf.valid.astype(jnp.float32))
+    n = jnp.maximum(size, 1.0)
+    ess = jnp.sum(w) ** 2 / jnp.maximum(jnp.sum(w**2), 1e-30)
+    age = (jnp.asarray(now, jnp.int32) - buf.born).astype(jnp.float32)
+    out = {
+        "fill": size / buf.capacity,
+        "ess": ess,
+        "ess_frac": ess / n,
+        "age_stored": jnp.sum(jnp.where(buf.valid, age, 0.0)) / n,
+        "age_sampled": jnp.sum(w * age) / jnp.maximum(jnp.sum(w), 1e-30),
+    }
+    if ref_vecs is not None:
+        near = jnp.sqrt(jnp.min(_sq_dists(buf.vecs, ref_vecs), axis=1))
+        ref = jnp.mean(jnp.sqrt(jnp.min(_sq_dists(ref_vecs2, ref_vecs), axis=1)))
+        out["rho0_dist"] = (jnp.sum(jnp.where(buf.valid, near, 0.0)) / n
+                            / jnp.maximum(ref, 1e-12))
+    return out
 
 
 def sample_indices(buf: StateBuffer, key, n: int, floor: float = 1e-8):
@@ -134,8 +178,7 @@ def sample_indices(buf: StateBuffer, key, n: int, floor: float = 1e-8):
     Inverse-CDF sampling (one uniform per draw). With an empty buffer the result is
     meaningless; callers check ``buf.size > 0``.
     """
-    w = jnp.where(buf.valid, jnp.maximum(buf.scores, 0.0) + floor, 0.0)
-    cdf = jnp.cumsum(w)
+    cdf = jnp.cumsum(sample_weights(buf, floor))
     u = jax.random.uniform(key, (n,)) * cdf[-1]
     idx = jnp.searchsorted(cdf, u, side="right")
     return jnp.minimum(idx, buf.capacity - 1)

@@ -43,6 +43,24 @@ def combine_teams(per_team, score_team: str = "both"):
     raise ValueError(f"score_team must be one of {SCORE_TEAMS}, got {score_team!r}")
 
 
+def _ranks(x, mask):
+    """Ranks 0..n-1 of ``x`` among the entries where ``mask`` holds (ties by position)."""
+    key = jnp.where(mask, x, jnp.inf)
+    return jnp.argsort(jnp.argsort(key)).astype(jnp.float32)
+
+
+def rank_correlation(x, y, mask):
+    """Spearman's rank correlation of ``x`` and ``y`` (1-D) over the entries in ``mask``;
+    0 where fewer than 3 entries are masked in or one side is constant there."""
+    m = mask.astype(jnp.float32)
+    n = jnp.sum(m)
+    rx, ry = _ranks(x, mask), _ranks(y, mask)
+    mx, my = jnp.sum(rx * m) / jnp.maximum(n, 1), jnp.sum(ry * m) / jnp.maximum(n, 1)
+    cx, cy = (rx - mx) * m, (ry - my) * m
+    den = jnp.sqrt(jnp.sum(cx * cx) * jnp.sum(cy * cy))
+    return jnp.where((n >= 3) & (den > 0), jnp.sum(cx * cy) / jnp.maximum(den, 1e-30), 0.0)
+
+
 def abs_td(td_errors):
     return jnp.abs(td_errors)
 

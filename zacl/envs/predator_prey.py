@@ -9,11 +9,20 @@ checked against ``mpe2.simple_tag_v4`` with the switches off:
 - ``hard_boundary``: agents are kept inside the square arena (position clipped so the disc
   stays inside, the outward velocity component zeroed) instead of simple_tag's boundary
   penalty for the prey. The rewards stay strictly zero-sum.
-- ``arena_size`` and spawns: the paper's square of side 1.0 with uniform spawns (agents
-  anywhere their disc fits, obstacles in the central 90%), or the SACL corner layout.
+- ``arena_size`` and spawns: MPE's square [-1, 1]^2 (side 2.0; see docs/design.md for why
+  not the paper's literal "side length 1.0") with uniform spawns (agents anywhere their disc
+  fits, obstacles in the central 90%, as simple_tag), or the SACL corner layout. With
+  ``valid_spawns`` (default) a start never has an agent overlapping an obstacle or another
+  agent, so the prey never starts caught: each agent is placed in turn, the first of
+  ``spawn_tries`` uniform candidates clear of everything placed before it, and the whole
+  draw is repeated (``lax.while_loop``) in the rare case that no candidate was clear.
 - ``catch_reward``: ``"any"`` (default, SPEC 5.1: +10 to the predator team and -10 to the
   prey team for every step on which some predator touches the prey, per prey) or
   ``"count"`` (simple_tag: 10 per touching predator-prey pair).
+
+State vector (the curriculum's distance test): the positions of all entities and the
+velocities of the agents (obstacles never move, so their zero velocities are left out), in
+arena units; ``state_velocities=False`` keeps positions only (runs made before v0.2).
 
 Observation of each agent (fully observable): for every entity, itself first, then the
 other agents in index order, then the obstacles: position (2), velocity (2) and a type
@@ -47,11 +56,14 @@ class PredatorPreyConfig:
     num_predators: int = 3
     num_prey: int = 1
     num_obstacles: int = 2
-    arena_size: float = 1.0
+    arena_size: float = 2.0  # MPE's [-1, 1]^2 (docs/design.md: "State scale")
     horizon: int = 80
     layout: str = "uniform"  # "uniform" (paper) or "corners" (SACL)
     hard_boundary: bool = True
     catch_reward: str = "any"  # "any" or "count"
+    valid_spawns: bool = True  # no overlaps at the start (False: independent uniform draws)
+    spawn_tries: int = 8  # candidates per agent and round of the valid-spawn sampler
+    state_velocities: bool = True  # agents' velocities enter the state vector
     reward_scale: float = 10.0
     predator_size: float = 0.075
     prey_size: float = 0.05
@@ -84,6 +96,8 @@ class PredatorPrey(TeamEnv):
             raise ValueError(f"catch_reward must be 'any' or 'count', got {cfg.catch_reward!r}")
         if cfg.horizon < 1 or cfg.arena_size <= 0:
             raise ValueError("horizon must be >= 1 and arena_size > 0")
+        if cfg.spawn_tries < 1:
+            raise ValueError(f"spawn_tries must be >= 1, got {cfg.spawn_tries}")
         self.name = name
         self.cfg = cfg
         npd, npy, nob = cfg.num_predators, cfg.num_prey, cfg.num_obstacles
@@ -92,8 +106,8 @@ class PredatorPrey(TeamEnv):
         self.horizon = cfg.horizon
         self.obs_dim = 7 * self.num_entities
         self.global_dim = 7 * self.num_entities
-        self.state_vector_dim = 2 * self.num_entities
         na = npd + npy
+        self.state_vector_dim = 2 * self.num_entities + (2 * na if cfg.state_velocities else 0)
         self._size = np.array([cfg.predator_size] * npd + [cfg.prey_size] * npy
                               + [cfg.obstacle_size] * nob, np.float32)
         self._accel = np.array([cfg.predator_accel] * npd + [cfg.prey_accel] * npy, np.float32)
@@ -110,26 +124,85 @@ class PredatorPrey(TeamEnv):
         self._obs_order = np.array(order, np.int32)
 
     # ---- initial states -----------------------------------------------------------------
-    def sample_initial_state(self, key):
+    def _agent_boxes(self):
+        """Per agent the (lo, hi) corner of the square its centre is drawn from, (na, 2)."""
+        cfg, na = self.cfg, self.num_agents
+        half = cfg.arena_size / 2
+        lim = half - self._size[:na, None]  # the disc stays inside the arena
+        if cfg.layout == "uniform":
+            return -lim, lim
+        # SACL corners: predators in the lower-left quarter square, prey in the upper-right
+        pred = (np.arange(na)[:, None] < cfg.num_predators)
+        lo = np.where(pred, -half, half / 2).astype(np.float32)
+        hi = lo + half / 2
+        return np.maximum(lo, -lim), np.minimum(hi, lim)
+
+    def _draw_obstacles(self, key):
         cfg = self.cfg
         half = cfg.arena_size / 2
-        na = self.num_agents
+        spread = 0.9 * half if cfg.layout == "uniform" else half / 2
+        return jax.random.uniform(key, (cfg.num_obstacles, 2), minval=-spread, maxval=spread)
+
+    def _draw_independent(self, key):
+        """Every entity uniform in its box, ignoring the others (``valid_spawns=False``, the
+        sampler of runs made before v0.2, kept draw for draw)."""
+        cfg, na = self.cfg, self.num_agents
+        half = cfg.arena_size / 2
         k_agents, k_obs = jax.random.split(key)
+        lim = half - self._size[:na, None]
         if cfg.layout == "uniform":
-            lim = half - self._size[:na, None]
             agents = jax.random.uniform(k_agents, (na, 2), minval=-1.0, maxval=1.0) * lim
-        else:  # SACL corners: predators lower-left quarter-square, prey upper-right
+        else:
             u = jax.random.uniform(k_agents, (na, 2))
             lo = np.where(np.arange(na)[:, None] < cfg.num_predators, -half, half / 2)
-            lo = lo.astype(np.float32)
-            agents = lo + u * (half / 2)
-            lim = half - self._size[:na, None]
-            agents = jnp.clip(agents, -lim, lim)
-        spread = 0.9 * half if cfg.layout == "uniform" else half / 2
-        obstacles = jax.random.uniform(k_obs, (cfg.num_obstacles, 2), minval=-spread,
-                                       maxval=spread)
-        pos = jnp.concatenate([agents, obstacles], axis=0)
+            agents = jnp.clip(lo.astype(np.float32) + u * (half / 2), -lim, lim)
+        return jnp.concatenate([agents, self._draw_obstacles(k_obs)], axis=0)
+
+    def _draw_clear(self, key):
+        """Obstacles uniform, then each agent at the first of ``spawn_tries`` candidates whose
+        disc overlaps nothing placed before it. Returns (positions, all agents clear)."""
+        cfg, na = self.cfg, self.num_agents
+        keys = jax.random.split(key, na + 1)
+        lo, hi = self._agent_boxes()
+        placed = self._draw_obstacles(keys[0])
+        radii = self._size[na:]
+        ok_all = jnp.ones((), bool)
+        agents = []
+        for i in range(na):
+            cand = lo[i] + jax.random.uniform(keys[i + 1], (cfg.spawn_tries, 2)) * (hi[i] - lo[i])
+            if placed.shape[0]:
+                d2 = jnp.sum((cand[:, None, :] - placed[None]) ** 2, axis=-1)
+                clear = jnp.all(d2 > (self._size[i] + radii[None]) ** 2, axis=-1)
+            else:
+                clear = jnp.ones((cfg.spawn_tries,), bool)
+            j = jnp.argmax(clear)  # the first clear candidate (0 if none)
+            ok_all = ok_all & clear[j]
+            agents.append(cand[j])
+            placed = jnp.concatenate([placed, cand[j][None]], axis=0)
+            radii = np.append(radii, self._size[i])
+        return jnp.concatenate([jnp.stack(agents), placed[: cfg.num_obstacles]], axis=0), ok_all
+
+    def sample_initial_state(self, key):
+        if self.cfg.valid_spawns:
+            def redraw(carry):
+                k, _, _ = carry
+                k, sub = jax.random.split(k)
+                return (k, *self._draw_clear(sub))
+
+            pos, ok = self._draw_clear(key)
+            _, pos, _ = jax.lax.while_loop(lambda c: ~c[2], redraw,
+                                           (jax.random.fold_in(key, 1), pos, ok))
+        else:
+            pos = self._draw_independent(key)
         return PPState(pos=pos, vel=jnp.zeros_like(pos), t=jnp.zeros((), jnp.int32))
+
+    def start_is_clear(self, state):
+        """Whether no agent's disc overlaps an obstacle or another agent (a valid spawn)."""
+        na = self.num_agents
+        d2 = jnp.sum((state.pos[:na, None, :] - state.pos[None, :, :]) ** 2, axis=-1)
+        r = self._size[:na, None] + self._size[None, :]
+        clash = (d2 <= r**2) & ~np.eye(na, self.num_entities, dtype=bool)
+        return ~jnp.any(clash)
 
     def check_state(self, state):
         check_state_shapes(self, state)
@@ -204,6 +277,15 @@ class PredatorPrey(TeamEnv):
         terminated = jnp.zeros((), bool)
         return next_state, reward, terminated, truncated, {"catches": catches}
 
+    def legacy_kwargs(self) -> dict:
+        """The parameters that rebuild this env as zacl 0.1 made it (for run directories
+        written before env parameters were recorded): side-1.0 arena for ``predator-prey``,
+        independent spawns, positions-only state vector."""
+        old = {"valid_spawns": False, "state_velocities": False}
+        if self.name == "predator-prey":
+            old["arena_size"] = 1.0
+        return old
+
     def episode_start(self, state):
         return state.replace(t=jnp.zeros_like(state.t))
 
@@ -240,7 +322,11 @@ class PredatorPrey(TeamEnv):
         return self._entity_features(state).reshape(-1)
 
     def state_vector(self, state):
-        return state.pos.reshape(-1)
+        """Positions of all entities, then (``state_velocities``) the agents' velocities."""
+        parts = [state.pos.reshape(-1)]
+        if self.cfg.state_velocities:
+            parts.append(state.vel[: self.num_agents].reshape(-1))
+        return jnp.concatenate(parts)
 
 
 def make_paper(**kwargs) -> PredatorPrey:

@@ -477,8 +477,16 @@ class Trainer:
             v_out = self.critic.values(cp, glob)  # (m, T, b), normalised
             v = vn.denormalize(v_out).mean(0)
             nv = self._team_values(cp, vn, final_glob).mean(0)
-            adv, ret = gae(traj.reward[:, blk, i], v, nv, traj.terminated[:, blk],
-                           traj.truncated[:, blk], cfg.gamma, cfg.gae_lambda)
+            term, trunc = traj.terminated[:, blk], traj.truncated[:, blk]
+            adv, ret = gae(traj.reward[:, blk, i], v, nv, term, trunc, cfg.gamma,
+                           cfg.gae_lambda)
+            if cfg.ensemble_targets == "own":
+                # Each member bootstraps on its own value (SACL's code): (m, T, b) returns.
+                v_all = vn.denormalize(v_out)
+                nv_all = self._team_values(cp, vn, final_glob)
+                r = traj.reward[:, blk, i]
+                ret = jax.vmap(lambda vj, nvj, r=r, term=term, trunc=trunc: gae(
+                    r, vj, nvj, term, trunc, cfg.gamma, cfg.gae_lambda)[1])(v_all, nv_all)
             vn = vn.update(ret)
             vnorms[i] = vn
             data["obs"].append(flat(traj.obs[:, blk, sl]))
@@ -487,11 +495,13 @@ class Trainer:
             if cfg.adv_norm:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
             data["adv"].append(flat(adv))
-            data["target"].append(flat(vn.normalize(ret)))
+            tgt = vn.normalize(ret)
+            data["target"].append(tgt.reshape(m, n) if tgt.ndim == 3
+                                  else jnp.broadcast_to(flat(tgt), (m, n)))
             data["old_v"].append(v_out.reshape(m, n))
             data["glob"].append(flat(glob))
             metrics[f"{env.team_names[i]}/value_mean"] = v.mean()
-        target = jnp.stack(data.pop("target"), axis=-1)  # (n, L)
+        target = jnp.stack(data.pop("target"), axis=-1)  # (m, n, L)
         old_v = jnp.stack(data.pop("old_v"), axis=-1)  # (m, n, L)
         globs = data.pop("glob")
         ent_coef = self.entropy_coef(ts.iteration)
@@ -508,7 +518,7 @@ class Trainer:
                 ia, ic = idx[0], idx[1:]
                 batch = {key: [x[ia] for x in v] for key, v in data.items()}
                 batch["glob"] = [g[ic] for g in globs]  # per team (m, mb, global_dim)
-                batch["target"] = target[ic]  # (m, mb, L)
+                batch["target"] = jax.vmap(lambda o, j: o[j])(target, ic)  # (m, mb, L)
                 batch["old_v"] = jax.vmap(lambda o, j: o[j])(old_v, ic)  # (m, mb, L)
                 batch["ent_coef"] = ent_coef
                 grads, aux = jax.grad(self._loss, has_aux=True)(params, batch)
@@ -538,9 +548,12 @@ class Trainer:
 
     # ---- curriculum -----------------------------------------------------------------------
     def seed_buffer(self, buffer, key):
-        """The easy-task prior (VACL): offer ``prior_states`` draws of the env's
-        ``easy_initial_state`` to the empty buffer, each with score 1 (the distance test
-        applies), so early episodes start from easy configurations."""
+        """The easy-task prior (VACL): put ``prior_states`` draws of the env's
+        ``easy_initial_state`` into the empty buffer, each with score 1, so early episodes
+        start from easy configurations. The prior is a seed set, not a stream of candidates:
+        it skips the distance test (only exact duplicates are dropped). Easy states are
+        near-duplicates by construction; at Ramp-Use's delta 2.0 only 19-23 of 200 passed
+        the test (docs/hide_and_seek.md), which left the prior nearly empty."""
         env, cfg = self.env, self.cfg
         easy = getattr(env, "easy_initial_state", None)
         if easy is None:
@@ -550,7 +563,7 @@ class Trainer:
         states = jax.vmap(easy)(jax.random.split(k_draw, n))
         vecs = jax.vmap(env.state_vector)(states)
         buffer, _ = cbuf.insert(buffer, k_ins, states, vecs, jnp.ones((n,), jnp.float32),
-                                cfg.delta, n)
+                                0.0, n)
         return buffer
 
     def variance_scores(self, ts: TrainState, glob):
@@ -564,9 +577,28 @@ class Trainer:
                 per_team.append(cscores.ensemble_variance(values))
         return cscores.combine_teams(jnp.stack(per_team), self.cfg.score_team)
 
-    def update_buffer(self, ts: TrainState, traj: Transition, raw_scores, key):
+    def _mean_values(self, ts: TrainState, glob):
+        """Per team the de-normalised ensemble-mean value of ``glob`` (2, ...)."""
+        return jnp.stack([self._team_values(ts.critic_params[i], ts.vnorm[i], glob).mean(0)
+                          for i in range(2)])
+
+    def score_signal(self, ts_old: TrainState, ts: TrainState, states):
+        """How well the score before an update predicts where the update moves the value:
+        the rank correlation, over the stored states, of w(s) under the old critics with
+        |V_new(s) - V_old(s)| (ensemble means, combined over teams like the score)."""
+        glob = jax.vmap(self.env.global_state)(states)
+        w = self.variance_scores(ts_old, glob)
+        dv = cscores.combine_teams(jnp.abs(self._mean_values(ts, glob)
+                                           - self._mean_values(ts_old, glob)),
+                                   self.cfg.score_team)
+        return cscores.rank_correlation(w, dv, ts.buffer.valid)
+
+    def update_buffer(self, ts: TrainState, traj: Transition, raw_scores, key, ts_old=None):
         cfg, env = self.cfg, self.env
         buf = ts.buffer
+        signal = None
+        if ts_old is not None and cfg.score == "variance" and self.m > 1:
+            signal = self.score_signal(ts_old, ts, buf.states)
         n = self.T * self.B
         cand_states = jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), traj.state)
         cand_states = jax.vmap(env.episode_start)(cand_states)
@@ -578,17 +610,30 @@ class Trainer:
             cand_scores = lambda states: self.variance_scores(ts, vglob(states))  # noqa: E731
         else:  # TD / GAE scores are properties of a trajectory: stored scores stay stale
             cand_scores = cscores.combine_teams(jnp.stack(raw_scores), cfg.score_team).reshape(n)
+        size0 = buf.size
         buf, inserted = cbuf.insert(buf, k_ins, cand_states, cand_vecs, cand_scores, cfg.delta,
-                                    cfg.max_insert)
+                                    cfg.max_insert, now=ts.iteration)
         size = jnp.sum(buf.valid.astype(jnp.float32))
         mean_score = jnp.sum(jnp.where(buf.valid, buf.scores, 0.0)) / jnp.maximum(size, 1.0)
         metrics = {"buffer/size": size, "buffer/mean_score": mean_score,
-                   "buffer/inserted": inserted.astype(jnp.float32)}
+                   "buffer/inserted": inserted.astype(jnp.float32),
+                   "buffer/evicted": (size0 + inserted - buf.size).astype(jnp.float32)}
+        # Default starts: two independent draws, to score them and to measure how far the
+        # stored states lie from rho_0's (buffer/rho0_dist).
+        k_a, k_b = jax.random.split(k_def)
+        fresh = jax.vmap(env.sample_initial_state)(jax.random.split(k_a, self.B))
+        fresh2 = jax.vmap(env.sample_initial_state)(jax.random.split(k_b, self.B))
+        diag = cbuf.diagnostics(buf, ts.iteration, cfg.score_floor,
+                                jax.vmap(env.state_vector)(fresh),
+                                jax.vmap(env.state_vector)(fresh2))
+        metrics.update({f"buffer/{k}": v for k, v in diag.items()})
+        if signal is not None:
+            metrics["buffer/score_dv_corr"] = signal
         if cfg.score == "variance":
             # The same score on fresh draws from rho_0, for comparison with the buffer's.
-            fresh = jax.vmap(env.sample_initial_state)(jax.random.split(k_def, self.B))
-            metrics["buffer/default_mean_score"] = jnp.mean(self.variance_scores(ts,
-                                                                                 vglob(fresh)))
+            default = jnp.mean(self.variance_scores(ts, vglob(fresh)))
+            metrics["buffer/default_mean_score"] = default
+            metrics["buffer/score_ratio"] = mean_score / jnp.maximum(default, 1e-12)
         return ts.replace(buffer=buf), metrics
 
     # ---- zero-sum schemes -----------------------------------------------------------------
@@ -633,9 +678,10 @@ class Trainer:
         opp_idx = self.sample_opponents(ts, k_opp)
         (env_state, obs, ep_ret, fresh), traj, stats = self.rollout(ts, k_roll, opp_idx)
         ts = ts.replace(env_state=env_state, obs=obs, ep_return=ep_ret, fresh=fresh, key=key)
+        ts_old = ts
         ts, metrics, raw_scores = self.update(ts, traj, k_upd)
         if self.cfg.curriculum:
-            ts, bmetrics = self.update_buffer(ts, traj, raw_scores, k_buf)
+            ts, bmetrics = self.update_buffer(ts, traj, raw_scores, k_buf, ts_old)
             metrics.update(bmetrics)
         for i, name in enumerate(self.env.team_names):
             # A team's return is that of its latest policy (all envs when it has none).

@@ -7,8 +7,12 @@ one figure with, as the data allow:
 - the team-0 return per episode against env steps (per seed; the games are zero-sum, so the
   other team's curve is its mirror image), mean over seeds with a min-max band from
   ``per_seed``;
-- for curriculum runs, the mean score of the buffer's states against the mean score of
-  fresh default initial states, and the buffer size;
+- for curriculum runs, the diagnostics that show the buffer at work: the mean score of the
+  buffer's states against that of fresh default initial states, the buffer size against
+  its capacity, inserts and evictions per iteration, the effective sample size of the
+  sampling weights (as a share of the stored states), the mean age of stored and of sampled
+  states, the stored states' distance from rho_0 (``buffer/rho0_dist``) and the share of
+  episodes started from the buffer;
 - exploitability: the best-response learning curve of every ``exploit.json`` with its final
   mean +- std;
 - hide-and-seek: the current phase (``phase/current``) and every ``ep/...`` episode
@@ -232,6 +236,10 @@ def plot_runs(run_dirs: Sequence[str] | str, out_png: str, labels: Sequence[str]
         cur_colors = [colors[runs.index(r)] for r in cur_runs]
         panels.append(lambda ax: _draw_scores(ax, cur_runs, cur_colors))
         panels.append(lambda ax: _draw_buffer_size(ax, cur_runs, cur_colors))
+        for keys, ylabel, title in _BUFFER_PANELS:
+            if any(r.series(keys[0])[0].size for r in cur_runs):
+                panels.append(lambda ax, keys=keys, ylabel=ylabel, title=title: _draw_keys(
+                    ax, cur_runs, cur_colors, keys, ylabel, title))
         if any(r.series("from_buffer_frac")[0].size for r in cur_runs):
             panels.append(lambda ax: _draw_series(
                 ax, cur_runs, cur_colors, "from_buffer_frac",
@@ -335,7 +343,38 @@ def _draw_scores(ax, runs, colors):
     ax.legend(fontsize=8)
 
 
+#: further curriculum panels: (keys (first solid, second dashed), y label, title)
+_BUFFER_PANELS = (
+    (("buffer/inserted", "buffer/evicted"), "states per iteration",
+     "curriculum: inserted (solid) and evicted (dashed)"),
+    (("buffer/ess_frac",), "ESS / states stored",
+     "curriculum: effective sample size of the sampling weights"),
+    (("buffer/age_stored", "buffer/age_sampled"), "iterations since insertion",
+     "curriculum: age of stored (solid) and sampled (dashed) states"),
+    (("buffer/rho0_dist",), "distance to rho_0 / rho_0's own",
+     "curriculum: stored states' distance from rho_0 (1 = like rho_0)"),
+)
+
+
+def _draw_keys(ax, runs, colors, keys, ylabel, title):
+    """Up to two metrics per run, the first solid, the second dashed."""
+    for run, color in zip(runs, colors, strict=True):
+        for key, ls in zip(keys, ("-", "--"), strict=False):
+            x, y = run.series(key)
+            if x.size:
+                ax.plot(x, y, color=color, lw=1.2, ls=ls,
+                        label=f"{run.label}: {key.split('/')[-1]}")
+    ax.set_title(title)
+    ax.set_ylabel(ylabel)
+    _steps_axis(ax)
+    ax.legend(fontsize=8)
+
+
 def _draw_buffer_size(ax, runs, colors):
+    caps = sorted({r.config.get("config", {}).get("capacity") for r in runs
+                   if r.config and r.config.get("config", {}).get("capacity")})
+    for cap in caps:
+        ax.axhline(cap, color="grey", ls=":", lw=1.0)
     for run, color in zip(runs, colors, strict=True):
         x, y = run.series("buffer_size")
         if not x.size:
@@ -344,7 +383,9 @@ def _draw_buffer_size(ax, runs, colors):
         band = run.seed_band("buffer_size")
         if band is not None:
             ax.fill_between(band[0], band[1], band[2], color=color, alpha=0.2, lw=0)
-    ax.set_title("curriculum buffer size")
+    ax.set_ylim(bottom=0)
+    ax.set_title("curriculum buffer size" + (f" (dotted: capacity {', '.join(map(str, caps))})"
+                                             if caps else ""))
     ax.set_ylabel("states in buffer")
     _steps_axis(ax)
     ax.legend(fontsize=8)
@@ -410,6 +451,43 @@ def _fmt_samples(s) -> str:
                 return f"{s / div:g}{unit}"
         return f"{s:g}"
     return "" if s is None else str(s)
+
+
+def plot_compare(result: dict, out_png: str) -> str:
+    """Exploitability against training steps from :func:`zacl.experiments.compare.collect`:
+    per method the mean over training seeds of the strongest best response, with its 95%
+    bootstrap band; dots are the training seeds."""
+    Figure, FigureCanvasAgg = _matplotlib()
+    fig = Figure(figsize=(7.0, 4.5), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    spec = result["spec"]
+    names = []
+    for r in result["rows"]:
+        if r["method"] not in names:
+            names.append(r["method"])
+    for i, name in enumerate(names):
+        rows = sorted((r for r in result["rows"] if r["method"] == name),
+                      key=lambda r: r["steps"])
+        x = np.array([r["steps"] for r in rows], float)
+        y = np.array([r["max_mean"] for r in rows])
+        lo = np.array([r["max_ci"][0] for r in rows])
+        hi = np.array([r["max_ci"][1] for r in rows])
+        c = f"C{i % 10}"
+        ax.plot(x, y, "-o", color=c, lw=1.5, label=name)
+        ax.fill_between(x, lo, hi, color=c, alpha=0.2, lw=0)
+        for r in rows:
+            ax.scatter([r["steps"]] * len(r["max_br"]), r["max_br"], color=c, s=10, alpha=0.6)
+    ax.set_xlabel("training env steps (per seed)")
+    ax.set_ylabel(f"best-response return vs frozen {spec['team']}")
+    ax.set_title(f"{spec['env']}: exploitability (strongest of {spec['br_seeds']} BRs at "
+                 f"{spec['br_mult']:g}x budget; {spec['seeds']} seeds, 95% bootstrap band)",
+                 fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
+    fig.savefig(out_png)
+    return out_png
 
 
 def plot_table1(rows: Sequence[dict], out_png: str,

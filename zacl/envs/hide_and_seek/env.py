@@ -33,6 +33,15 @@ GLOBAL_FEATURES = ("door_x", "door_y", "door_on_vertical_wall", "time", "in_prep
                    "prep_left")
 PREP_STATS = ("box_max_move_prep", "ramp_max_move_prep", "box_locks_prep", "ramp_locks_prep",
               "door_sealed_prep", "ramp_locked_by_hiders_prep", "ramp_in_room_prep")
+#: Weights of the curriculum's state vector (``state_vector``, ``state_features="full"``),
+#: each in metres per unit so that a component reads as a length: a velocity counts as the
+#: distance covered in this time (s), a facing or object angle as a unit vector of this
+#: length, a lock or hold flag as a step of this length. The whole vector is then multiplied
+#: by the config's ``state_scale``. Chosen by measurement (``benchmarks/buffer_packing.py``,
+#: ``docs/hide_and_seek.md``, "The curriculum's state vector").
+STATE_VELOCITY_TIME = 0.5
+STATE_ANGLE_LENGTH = 1.0
+STATE_FLAG_LENGTH = 1.0
 
 
 @struct.dataclass
@@ -110,6 +119,12 @@ class HideAndSeekConfig:
     reward_mode: str = "hide_and_seek"  # or "success": seeker +1 only while seeing
     reward_scale: float = 1.0
     resolve_passes: int = 8
+    # The curriculum's state vector: "full" (positions, velocities, facings, heights, object
+    # angles, lock and hold flags; the door position only with a door) or "positions" (agent,
+    # object and door positions in metres, always with the door: zacl 0.1's vector, kept so
+    # that run directories made with it still load)
+    state_features: str = "full"
+    state_scale: float = 1.0  # multiplies the whole state vector (Ramp-Use's default: 2.0)
 
 
 def _typed_kwargs(kwargs: dict) -> dict:
@@ -169,6 +184,11 @@ class HideAndSeek(TeamEnv):
         if cfg.reward_mode not in ("hide_and_seek", "success"):
             raise ValueError(f"reward_mode must be 'hide_and_seek' or 'success', "
                              f"got {cfg.reward_mode!r}")
+        if cfg.state_features not in ("full", "positions"):
+            raise ValueError(f"state_features must be 'full' or 'positions', "
+                             f"got {cfg.state_features!r}")
+        if not cfg.state_scale > 0:
+            raise ValueError(f"state_scale must be > 0, got {cfg.state_scale}")
         if cfg.door and not 2 * cfg.agent_radius < cfg.door_width < 2.0:
             raise ValueError("door_width must exceed an agent's diameter and be < 2 m")
         self.name = name
@@ -203,9 +223,45 @@ class HideAndSeek(TeamEnv):
         self.entity_layout = tuple(layout)
         self.obs_dim = sum(c * f for _, c, f in layout)
         self.global_dim = na * self.nf + no * self.ng + self.nhf
-        self.state_vector_dim = 2 * (na + no + 1)
+        # Agents whose velocity, facing and height enter the state vector: all but frozen
+        # hiders (Ramp-Use), whose facing matters to nothing and who never move by themselves.
+        self._sv_agents = np.array([i for i in range(na) if not (cfg.hider_frozen and i < nh)],
+                                   np.int32)
+        # A square box looks the same every quarter turn: its angle enters as 4 x angle.
+        self._angle_sym = np.array([4.0] * nb + [1.0] * nr, np.float32)
+        #: names of the ``state_vector`` components, in order
+        self.state_vector_names = self._state_vector_names()
+        self.state_vector_dim = len(self.state_vector_names)
         order = [[i] + [j for j in range(na) if j != i] for i in range(na)]
         self._obs_order = np.array(order, np.int32)
+
+    def _state_vector_names(self) -> tuple[str, ...]:
+        na, no = self.num_agents, self.num_objects
+        if self.cfg.state_features == "positions":
+            return tuple([f"agent{i}_{c}" for i in range(na) for c in "xy"]
+                         + [f"obj{k}_{c}" for k in range(no) for c in "xy"]
+                         + ["door_x", "door_y"])
+        act = [int(i) for i in self._sv_agents]
+        names = [f"agent{i}_{c}" for i in range(na) for c in "xy"]
+        names += [f"agent{i}_v{c}" for i in act for c in "xy"]
+        names += [f"agent{i}_cos" for i in act] + [f"agent{i}_sin" for i in act]
+        names += [f"agent{i}_z" for i in act]
+        if no:
+            names += [f"obj{k}_{c}" for k in range(no) for c in "xy"]
+            names += [f"obj{k}_v{c}" for k in range(no) for c in "xy"]
+            names += [f"obj{k}_cos" for k in range(no)] + [f"obj{k}_sin" for k in range(no)]
+            if not self.cfg.hider_frozen:  # frozen hiders never lock
+                names += [f"obj{k}_locked_by_hider" for k in range(no)]
+            names += [f"obj{k}_locked_by_seeker" for k in range(no)]
+            names += [f"obj{k}_held" for k in range(no)]
+        if self.cfg.door:
+            names += ["door_x", "door_y"]
+        return tuple(names)
+
+    def legacy_kwargs(self) -> dict:
+        """The parameters that rebuild this env's state vector as zacl 0.1 made it (for run
+        directories written before env parameters were recorded): positions only."""
+        return {"state_features": "positions", "state_scale": 1.0}
 
     # ---- protocol attributes ------------------------------------------------------------
     @property
@@ -928,9 +984,44 @@ class HideAndSeek(TeamEnv):
         return jnp.concatenate(parts)
 
     def state_vector(self, state):
-        """Positions in metres: agents, objects, door."""
-        return jnp.concatenate([state.agent_pos.reshape(-1), state.obj_pos.reshape(-1),
-                                state.door_pos]).astype(F32)
+        """The curriculum's distance-test vector (``state_vector_names`` names its entries).
+
+        ``state_features="full"`` (the default), every entry a length in metres, then all
+        multiplied by ``state_scale``: agent positions; for every agent but frozen hiders its
+        velocity times ``STATE_VELOCITY_TIME``, its facing as a unit vector times
+        ``STATE_ANGLE_LENGTH`` (cosines, then sines) and its height; object positions,
+        velocities times ``STATE_VELOCITY_TIME``, angles as unit vectors times
+        ``STATE_ANGLE_LENGTH`` (a box's angle times 4: a square repeats every quarter turn),
+        locked-by-hiders (unless the hiders are frozen), locked-by-seekers and held flags
+        times ``STATE_FLAG_LENGTH``; the door position only when the game has a door
+        (``cfg.door``). Types are left out (constant), as are angular velocities (they decay
+        within a few steps). ``state_features="positions"``: agent, object and door
+        positions (zacl 0.1's vector), times ``state_scale``.
+        """
+        cfg = self.cfg
+        scale = np.float32(cfg.state_scale)
+        if cfg.state_features == "positions":
+            return (scale * jnp.concatenate([state.agent_pos.reshape(-1),
+                                             state.obj_pos.reshape(-1),
+                                             state.door_pos])).astype(F32)
+        tv, la, lf = STATE_VELOCITY_TIME, STATE_ANGLE_LENGTH, STATE_FLAG_LENGTH
+        act = self._sv_agents
+        ang = state.agent_angle[act]
+        parts = [state.agent_pos.reshape(-1), tv * state.agent_vel[act].reshape(-1),
+                 la * jnp.cos(ang), la * jnp.sin(ang), state.agent_z[act]]
+        no = self.num_objects
+        if no:
+            oang = state.obj_angle * jnp.asarray(self._angle_sym)
+            held = jnp.any(state.held[:, None] == jnp.arange(no)[None, :], axis=0)
+            parts += [state.obj_pos.reshape(-1), tv * state.obj_vel.reshape(-1),
+                      la * jnp.cos(oang), la * jnp.sin(oang)]
+            if not cfg.hider_frozen:
+                parts.append(lf * (state.lock_team == 0).astype(F32))
+            parts += [lf * (state.lock_team == 1).astype(F32), lf * held.astype(F32)]
+        if cfg.door:
+            parts.append(state.door_pos)
+        vec = jnp.concatenate([jnp.asarray(p, F32).reshape(-1) for p in parts])
+        return (scale * vec).astype(F32)
 
 
 _TOUCH = 5e-3  # an agent within this of an object at a step's start is pushing it (metres)
@@ -947,9 +1038,12 @@ def make_hide_and_seek(**kwargs) -> HideAndSeek:
 def make_ramp_use(**kwargs) -> HideAndSeek:
     """Cooperative Ramp-Use task (paper 5.4): no door, horizon 60, no preparation, one still
     hider inside the room, one seeker; the seeker scores +1 (the hider -1) on steps it sees
-    the hider; ``ep/success`` is whether it ever did."""
+    the hider; ``ep/success`` is whether it ever did. Its state vector is scaled by
+    ``state_scale=2.0``: with three entities (one of them still) against the quadrant game's
+    five, delta 2.0 on the unscaled vector leaves the buffer far below K = 10,000 (measured
+    in ``docs/hide_and_seek.md``)."""
     base = dict(num_hiders=1, num_seekers=1, num_boxes=0, num_ramps=1, door=False, horizon=60,
                 prep_fraction=0.0, hider_frozen=True, hider_spawn="room", ramp_spawn="outside",
-                reward_mode="success")
+                reward_mode="success", state_scale=2.0)
     base.update(kwargs)
     return HideAndSeek("hide-and-seek-ramp-use", **base)
