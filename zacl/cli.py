@@ -169,6 +169,44 @@ def build_parser() -> argparse.ArgumentParser:
                     help="config override for every method's training (as zacl train --set)")
     tb.add_argument("--no-progress", action="store_true", help="do not show progress bars")
 
+    cp = sub.add_parser(
+        "compare", help="exploitability of several methods along training, with strong "
+        "best responses and 95%% confidence intervals",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Train every method (seeds vmapped), snapshot it at --points budgets, "
+        "train --br-seeds best responses against the frozen --team of every snapshot for "
+        "--br-mult times its training steps, and write DIR/compare.md, DIR/compare.json, "
+        "DIR/compare.png and DIR/curves.png: per point the strongest and the mean best "
+        "response, means over seeds with 95%% bootstrap intervals, BRs still improving, and "
+        "for each pair of methods the interval of the difference ('tied' when it holds 0). "
+        "Running the same command again resumes where it stopped.",
+        epilog="examples:\n  zacl compare predator-prey --out ~/runs/cmp   # zacl vs mappo, "
+        "3 seeds x 5M, 3 points, 3 BRs at 2x\n  zacl compare predator-prey --methods "
+        "zacl,own=zacl,ensemble_targets=own --steps 2e6 --points 1 --br-seeds 1 --out "
+        "~/runs/targets")
+    cp.add_argument("env", metavar="ENV", help=f"environment name: {', '.join(registered())}")
+    cp.add_argument("--methods", action="append", default=None, metavar="SPEC",
+                    help="a method: an algo (zacl, mappo, fsp, ...) or NAME=ALGO,key=value,... "
+                    "with config overrides for it alone; repeatable, or comma-separated plain "
+                    "algos (default: zacl and mappo)")
+    cp.add_argument("--steps", type=_steps, default=5_000_000, metavar="N",
+                    help="training env steps per method and seed (default 5e6)")
+    cp.add_argument("--seeds", type=_positive_int, default=3, metavar="S",
+                    help="training seeds per method, vmapped (default 3; at least 2)")
+    cp.add_argument("--points", type=_positive_int, default=3, metavar="P",
+                    help="snapshots along training, evenly spaced (default 3)")
+    cp.add_argument("--br-mult", type=float, default=2.0, metavar="X",
+                    help="best-response budget as a multiple of the snapshot's (default 2)")
+    cp.add_argument("--br-seeds", type=_positive_int, default=3, metavar="R",
+                    help="independent best responses per snapshot (default 3)")
+    cp.add_argument("--team", default="prey", help="the team to freeze (default prey)")
+    cp.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    cp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for every method's training")
+    cp.add_argument("--br-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for the best responses")
+    cp.add_argument("--no-progress", action="store_true", help="do not show progress bars")
+
     pl = sub.add_parser("plot", help="learning curves of one or more runs",
                         description="Draw team returns, exploitability (exploit.json files in "
                         "or under the run directories), buffer statistics and hide-and-seek "
@@ -324,6 +362,38 @@ def _table1(args) -> int:
     return 0
 
 
+def _compare(args) -> int:
+    from zacl.envs import registered
+    from zacl.experiments.compare import compare, format_report
+    from zacl.train import RunDirError
+
+    prog = "zacl compare"
+    methods = []
+    for spec in args.methods or ["zacl,mappo"]:
+        # "a,b" is two plain algos; "name=algo,k=v" one method with overrides
+        methods += [spec] if "=" in spec else [m for m in spec.split(",") if m.strip()]
+    if args.env not in registered():
+        return _fail(prog, f"ENV: unknown environment {args.env!r} (choose from "
+                     f"{', '.join(registered())})")
+    if not args.br_mult > 0:
+        return _fail(prog, f"--br-mult: must be > 0, got {args.br_mult}")
+    try:
+        if os.path.exists(args.out) and not os.path.isdir(args.out):
+            raise RunDirError(f"--out: {args.out} exists and is not a directory")
+        compare(args.out, args.env, methods, steps=args.steps, seeds=args.seeds,
+                points=args.points, br_mult=args.br_mult, br_seeds=args.br_seeds,
+                team=args.team, overrides=args.set, br_overrides=args.br_set,
+                progress=not args.no_progress)
+    except (ConfigError, RunDirError) as e:
+        return _fail(prog, str(e))
+    except KeyboardInterrupt:
+        print(f"interrupted; run the same command again to resume in {args.out}")
+        return 130
+    print(format_report(args.out))
+    print(f"written: {args.out}/compare.md, compare.json, compare.png, curves.png")
+    return 0
+
+
 def _plot(args) -> int:
     from zacl.viz.plots import plot_runs
 
@@ -392,6 +462,8 @@ def main(argv=None) -> int:
         return _train(args)
     if args.command == "table1":
         return _table1(args)
+    if args.command == "compare":
+        return _compare(args)
     if args.command == "plot":
         return _plot(args)
     if args.command == "render":

@@ -1,0 +1,306 @@
+"""Compare methods by exploitability along training, with strong best responses and CIs.
+
+``compare(out, env, methods, ...)`` trains every method for ``steps`` env steps per seed
+(``seeds`` seeds, vmapped) and snapshots it at ``points`` evenly spaced budgets. Against
+every snapshot it trains ``br_seeds`` independent best responses (MAPPO, no curriculum,
+from the default start distribution, :mod:`zacl.evaluation.exploit`) for ``br_mult`` times
+the snapshot's training budget, each one vmapped over the method's seeds, and evaluates
+them on 1000 episodes per seed. It writes
+
+- ``OUT/compare.json``: every figure (per method, point, training seed and BR seed);
+- ``OUT/compare.md``: per method and point the best-response return against the frozen
+  team, taking per training seed the strongest of its best responses (``max``) and their
+  mean, with the mean over training seeds and its 95% bootstrap interval; how many best
+  responses were still improving at the end of their budget; and, for every pair of
+  methods, the bootstrap interval of the difference and the verdict ("tied" when it holds 0);
+- ``OUT/compare.png``: exploitability (strongest BR) against training steps, mean and 95%
+  band per method; ``OUT/curves.png``: the training curves.
+
+Layout: ``OUT/<method>/train`` is the training run (resumed from one point to the next:
+resuming is exact, so this equals one uninterrupted run); ``OUT/<method>/at-<steps>`` holds
+a snapshot (``config.json`` and ``checkpoint.npz``, a loadable run directory) and its best
+responses ``br-<r>``. Running the same command again resumes: finished pieces are kept and
+interrupted ones continue from their checkpoints. A method is ``NAME`` (an algo) or
+``NAME=ALGO,key=value,...`` (config overrides for that method only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+
+import numpy as np
+
+from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, validate
+from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
+
+COMPARE_FILE = "compare.json"
+BR_SEED_STRIDE = 1000  # best response r of a snapshot uses seed  cfg.seed + 100000 + r * this
+
+
+def parse_method(spec: str) -> tuple[str, str, list[str]]:
+    """``"NAME"`` or ``"NAME=ALGO,key=value,..."`` -> (name, algo, overrides)."""
+    spec = spec.strip()
+    if "=" not in spec.split(",")[0]:
+        name, algo, rest = spec, spec, []
+    else:
+        head, *rest = spec.split(",")
+        name, algo = (x.strip() for x in head.split("=", 1))
+    if not name or not name.replace("-", "").replace("_", "").isalnum():
+        raise ConfigError("--methods", f"bad method name {name!r} (letters, digits, - and _)")
+    if algo not in SCHEMES:
+        raise ConfigError("--methods", f"{spec!r}: unknown algo {algo!r} (choose from "
+                          f"{', '.join(SCHEMES)})")
+    if SCHEMES[algo] == "psro":
+        raise ConfigError("--methods", "psro plans its generations over the whole budget, so "
+                          "it cannot be snapshotted along training; use zacl table1")
+    return name, algo, [r.strip() for r in rest if r.strip()]
+
+
+def budget_points(steps: int, points: int, steps_per_iteration: int) -> list[int]:
+    """``points`` budgets evenly spaced up to ``steps``, each a whole number of iterations."""
+    if points < 1:
+        raise ConfigError("--points", f"must be >= 1, got {points}")
+    iters = max(1, math.ceil(steps / steps_per_iteration))
+    marks = sorted({max(1, round(iters * k / points)) for k in range(1, points + 1)})
+    if len(marks) < points:
+        raise ConfigError("--points", f"{steps:,} steps are only {iters} iterations; too few "
+                          f"for {points} points")
+    return [m * steps_per_iteration for m in marks]
+
+
+def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides):
+    """Validate everything up front (nothing is trained before every check passed)."""
+    from zacl.envs import make
+
+    if seeds < 2:
+        raise ConfigError("--seeds", "a comparison needs >= 2 seeds per method (3 or more "
+                          f"for a confidence interval worth reading), got {seeds}")
+    if br_seeds < 1 or br_mult <= 0:
+        raise ConfigError("--br-seeds", "need br_seeds >= 1 and br_mult > 0")
+    parsed = [parse_method(m) for m in methods]
+    names = [p[0] for p in parsed]
+    if len(set(names)) != len(names):
+        raise ConfigError("--methods", f"method names repeat: {', '.join(names)}")
+    plan = []
+    for name, algo, own in parsed:
+        cfg = apply_overrides(TrainConfig.for_env(env, algo), list(overrides) + own)
+        validate(cfg)
+        spi = cfg.num_envs * (cfg.rollout_len or make(env, **cfg.env_kwargs).horizon)
+        plan.append({"name": name, "algo": algo, "cfg": cfg, "overrides": own,
+                     "points": budget_points(steps, points, spi)})
+    return plan
+
+
+def _train_to(cfg, seeds, steps, run_dir, progress, log):
+    from zacl.train import CKPT_FILE, SUMMARY_FILE, Run, load_run, train
+
+    summary_path = os.path.join(run_dir, SUMMARY_FILE)
+    if os.path.isfile(summary_path):
+        with open(summary_path) as f:
+            summary = json.load(f)
+        if summary.get("env_steps", 0) == steps:
+            return summary
+    if os.path.isfile(os.path.join(run_dir, CKPT_FILE)):
+        run = load_run(run_dir, steps)
+        if run.cfg != Run(cfg, seeds, steps, run_dir).cfg:
+            raise ConfigError("--methods", f"{run_dir} was trained with another config; use "
+                              "another --out or the same options")
+        return train(run, resume=True, progress=progress, evaluate=False, log=log)
+    return train(Run(cfg, seeds, steps, run_dir), progress=progress, evaluate=False, log=log)
+
+
+def _snapshot(run_dir: str, snap: str, steps: int) -> None:
+    """Copy the run's checkpoint at ``steps`` into ``snap``, a loadable run directory."""
+    from zacl.train import CKPT_FILE, CONFIG_FILE
+
+    if os.path.isfile(os.path.join(snap, CKPT_FILE)):
+        return
+    tmp = snap + ".tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    with open(os.path.join(run_dir, CONFIG_FILE)) as f:
+        rec = json.load(f)
+    rec["total_steps"] = steps
+    with open(os.path.join(tmp, CONFIG_FILE), "w") as f:
+        json.dump(rec, f, indent=2)
+    shutil.copy2(os.path.join(run_dir, CKPT_FILE), os.path.join(tmp, CKPT_FILE))
+    for name in ("metrics.jsonl",):
+        if os.path.isfile(os.path.join(run_dir, name)):
+            shutil.copy2(os.path.join(run_dir, name), os.path.join(tmp, name))
+    os.replace(tmp, snap)
+
+
+def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
+            steps: int = 5_000_000, seeds: int = 3, points: int = 3, br_mult: float = 2.0,
+            br_seeds: int = 3, team: str = "prey", overrides=(), br_overrides=(),
+            progress: bool = True, log=print) -> dict:
+    from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
+
+    plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides)
+    os.makedirs(out, exist_ok=True)
+    spec = {"env": env, "methods": list(methods), "steps": steps, "seeds": seeds,
+            "points": points, "br_mult": br_mult, "br_seeds": br_seeds, "team": team,
+            "overrides": list(overrides), "br_overrides": list(br_overrides)}
+    spec_path = os.path.join(out, "compare-spec.json")
+    if os.path.isfile(spec_path):
+        with open(spec_path) as f:
+            old = json.load(f)
+        if old != spec:
+            diff = sorted(k for k in spec if old.get(k) != spec[k])
+            raise ConfigError("--out", f"{out} holds a comparison with other options "
+                              f"({', '.join(diff)}); use the same options or another --out")
+    else:
+        with open(spec_path, "w") as f:
+            json.dump(spec, f, indent=2)
+    t0 = time.perf_counter()
+    # 1. Training, with a snapshot at every point.
+    for m in plan:
+        run_dir = os.path.join(out, m["name"], "train")
+        for p in m["points"]:
+            snap = os.path.join(out, m["name"], f"at-{p}")
+            if os.path.isfile(os.path.join(snap, "checkpoint.npz")):
+                continue
+            log(f"{m['name']}: training to {p:,} env steps x {seeds} seed(s)")
+            _train_to(m["cfg"], seeds, p, run_dir, progress, log)
+            _snapshot(run_dir, snap, p)
+    # 2. Best responses: the last point first (the headline figure), then along training.
+    order = [len(plan[0]["points"]) - 1] + list(range(len(plan[0]["points"]) - 1))
+    for r in range(br_seeds):
+        for k in order:
+            for m in plan:
+                p = m["points"][k]
+                snap = os.path.join(out, m["name"], f"at-{p}")
+                br_dir = os.path.join(snap, f"br-{r}")
+                if os.path.isfile(os.path.join(br_dir, EXPLOIT_FILE)):
+                    continue
+                br_steps = int(round(br_mult * p))
+                log(f"{m['name']} at {p:,}: best response {r + 1}/{br_seeds} for "
+                    f"{br_steps:,} env steps")
+                seed = m["cfg"].seed + 100_000 + r * BR_SEED_STRIDE
+                exploit(snap, team, br_steps, br_dir, overrides=[f"seed={seed}",
+                                                                 *br_overrides],
+                        progress=progress, log=log, resume=True)
+        result = collect(out)  # a report after every round of best responses
+    result = collect(out)
+    result["wall_s"] = round(time.perf_counter() - t0, 1)
+    return result
+
+
+def collect(out: str) -> dict:
+    """Read every finished best response under ``out`` and write the report."""
+    from zacl.evaluation.exploit import EXPLOIT_FILE
+
+    with open(os.path.join(out, "compare-spec.json")) as f:
+        spec = json.load(f)
+    rows = []
+    for mspec in spec["methods"]:
+        name = parse_method(mspec)[0]
+        mdir = os.path.join(out, name)
+        snaps = sorted((int(d[3:]), d) for d in os.listdir(mdir) if d.startswith("at-")
+                       and not d.endswith(".tmp")) if os.path.isdir(mdir) else []
+        for p, d in snaps:
+            brs = []
+            for r in range(spec["br_seeds"]):
+                path = os.path.join(mdir, d, f"br-{r}", EXPLOIT_FILE)
+                if os.path.isfile(path):
+                    with open(path) as f:
+                        brs.append(json.load(f))
+            if not brs:
+                continue
+            per = np.array([b["per_seed"] for b in brs])  # (BR seeds, training seeds)
+            strongest, mean_br = per.max(axis=0), per.mean(axis=0)
+            rows.append({
+                "method": name, "steps": p, "br_steps": brs[0]["br_steps"],
+                "br_seeds_done": len(brs), "per_br_seed": per.tolist(),
+                "max_br": strongest.tolist(), "mean_br": mean_br.tolist(),
+                "max_mean": float(strongest.mean()), "max_ci": bootstrap_ci(strongest),
+                "mean_mean": float(mean_br.mean()), "mean_ci": bootstrap_ci(mean_br),
+                "still_improving": sum(bool(b["still_improving"]) for b in brs),
+                "br_spread": float(np.mean(per.max(axis=0) - per.min(axis=0))),
+            })
+    result = {"spec": spec, "rows": rows, "pairs": _pairs(rows)}
+    with open(os.path.join(out, COMPARE_FILE + ".tmp"), "w") as f:
+        json.dump(result, f, indent=2)
+    os.replace(os.path.join(out, COMPARE_FILE + ".tmp"), os.path.join(out, COMPARE_FILE))
+    _write_md(out, result)
+    _plot(out, result)
+    return result
+
+
+def _pairs(rows):
+    """For every point and pair of methods with the same budget: the difference's interval."""
+    out = []
+    by_point: dict[int, list[dict]] = {}
+    for r in rows:
+        by_point.setdefault(r["steps"], []).append(r)
+    for steps, rs in sorted(by_point.items()):
+        for i in range(len(rs)):
+            for j in range(i + 1, len(rs)):
+                a, b = rs[i], rs[j]
+                if len(a["max_br"]) < 2 or len(b["max_br"]) < 2:
+                    continue
+                out.append({"steps": steps, "a": a["method"], "b": b["method"],
+                            "diff": a["max_mean"] - b["max_mean"],
+                            "diff_ci": bootstrap_diff_ci(a["max_br"], b["max_br"]),
+                            "verdict": verdict(a["max_br"], b["max_br"],
+                                               (a["method"], b["method"]))})
+    return out
+
+
+def _write_md(out, result):
+    spec = result["spec"]
+    lines = [f"# Exploitability of the {spec['team']} along training ({spec['env']})", "",
+             f"Methods: {', '.join(spec['methods'])}; {spec['seeds']} training seeds each, "
+             f"{spec['steps']:,} env steps per seed, snapshots at {spec['points']} points. "
+             f"Against every snapshot {spec['br_seeds']} best responses (MAPPO, no curriculum, "
+             f"from the default start distribution, {spec['br_mult']:g}x the snapshot's "
+             "training steps), each evaluated on 1000 episodes per training seed. 'strongest "
+             "BR' takes per training seed the best of its best responses; lower is better. "
+             "Intervals: 95% bootstrap over training seeds. One sample = one joint step of "
+             "one environment.", "",
+             "| method | env steps | strongest BR: mean [95% CI] | mean BR: mean [95% CI] | "
+             "BR seeds | BRs still improving | per seed (strongest) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        lines.append(
+            f"| {r['method']} | {r['steps']:,} | {r['max_mean']:.1f} [{r['max_ci'][0]:.1f}, "
+            f"{r['max_ci'][1]:.1f}] | {r['mean_mean']:.1f} [{r['mean_ci'][0]:.1f}, "
+            f"{r['mean_ci'][1]:.1f}] | {r['br_seeds_done']}/{spec['br_seeds']} | "
+            f"{r['still_improving']} | {', '.join(f'{x:.1f}' for x in r['max_br'])} |")
+    if result["pairs"]:
+        lines += ["", "| env steps | difference (strongest BR) | 95% CI | verdict |",
+                  "|---|---|---|---|"]
+        for p in result["pairs"]:
+            lines.append(f"| {p['steps']:,} | {p['a']} - {p['b']} = {p['diff']:.1f} | "
+                         f"[{p['diff_ci'][0]:.1f}, {p['diff_ci'][1]:.1f}] | {p['verdict']} |")
+    with open(os.path.join(out, "compare.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
+def _plot(out, result):
+    try:
+        from zacl.viz.plots import plot_compare, plot_runs
+    except ImportError:  # pragma: no cover - plots are optional
+        return
+    try:
+        plot_compare(result, os.path.join(out, "compare.png"))
+        runs = [os.path.join(out, parse_method(m)[0], "train") for m in result["spec"]["methods"]]
+        runs = [d for d in runs if os.path.isfile(os.path.join(d, "metrics.jsonl"))]
+        if runs:
+            plot_runs(runs, os.path.join(out, "curves.png"),
+                      labels=[os.path.basename(os.path.dirname(d)) for d in runs],
+                      exploit=[])
+    except ImportError as e:
+        print(f"compare: no plots ({e})")
+
+
+def format_report(out: str) -> str:
+    with open(os.path.join(out, "compare.md")) as f:
+        return f.read()
+
+
+__all__ = ["budget_points", "collect", "compare", "format_report", "parse_method"]
