@@ -76,3 +76,17 @@ def test_compare_end_to_end_and_resume(tmp_path):
     # other options on the same directory: one clear refusal, before any training
     with pytest.raises(ConfigError, match="seeds"):
         cmp.compare(out, **{**kw, "seeds": 3})
+
+
+def test_compare_checks_everything_before_training(tmp_path):
+    out = tmp_path / "c"
+    bad = [(dict(team="nosuch"), "--team"), (dict(seeds=1), "--seeds"),
+           (dict(methods=["zacl", "zacl"]), "repeat"), (dict(points=9, steps=16000), "too few"),
+           (dict(overrides=["p_exp=2"]), "p_exp")]
+    for kw, match in bad:
+        args = dict(env="predator-prey", methods=["zacl", "mappo"], steps=16000, seeds=2,
+                    points=1, progress=False, log=lambda *a: None)
+        args.update(kw)
+        with pytest.raises(ConfigError, match=match):
+            cmp.compare(str(out), **args)
+        assert not out.exists()

@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
         "train --br-seeds best responses against the frozen --team of every snapshot for "
         "--br-mult times its training steps, and write DIR/compare.md, DIR/compare.json, "
         "DIR/compare.png and DIR/curves.png: per point the strongest and the mean best "
-        "response, means over seeds with 95%% bootstrap intervals, BRs still improving, and "
+        "response, means over seeds with 95% bootstrap intervals, BRs still improving, and "
         "for each pair of methods the interval of the difference ('tied' when it holds 0). "
         "Running the same command again resumes where it stopped.",
         epilog="examples:\n  zacl compare predator-prey --out ~/runs/cmp   # zacl vs mappo, "

@@ -72,7 +72,7 @@ def budget_points(steps: int, points: int, steps_per_iteration: int) -> list[int
     return [m * steps_per_iteration for m in marks]
 
 
-def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides):
+def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team):
     """Validate everything up front (nothing is trained before every check passed)."""
     from zacl.envs import make
 
@@ -81,6 +81,10 @@ def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides):
                           f"for a confidence interval worth reading), got {seeds}")
     if br_seeds < 1 or br_mult <= 0:
         raise ConfigError("--br-seeds", "need br_seeds >= 1 and br_mult > 0")
+    names = make(env).team_names
+    if team not in names:
+        raise ConfigError("--team", f"{env} has teams {names[0]!r} and {names[1]!r}, not "
+                          f"{team!r}")
     parsed = [parse_method(m) for m in methods]
     names = [p[0] for p in parsed]
     if len(set(names)) != len(names):
@@ -140,7 +144,7 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
             progress: bool = True, log=print) -> dict:
     from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
 
-    plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides)
+    plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team)
     os.makedirs(out, exist_ok=True)
     spec = {"env": env, "methods": list(methods), "steps": steps, "seeds": seeds,
             "points": points, "br_mult": br_mult, "br_seeds": br_seeds, "team": team,
