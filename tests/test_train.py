@@ -99,7 +99,8 @@ def test_v01_run_directory_loads_with_its_old_env(resumed_pair, tmp_path):
 
     a, _, _ = resumed_pair
     old = tmp_path / "old"
-    legacy = ["env.arena_size=1.0", "env.valid_spawns=false", "env.state_velocities=false"]
+    legacy = ["env.arena_size=1.0", "env.valid_spawns=false", "env.state_velocities=false",
+              "ensemble_targets=shared"]
     run01 = Run(fast_cfg(), 2, 2 * 8 * 16, str(old))
     train(run01, progress=False, evaluate=False)
     # what 0.1 wrote: the user's env_kwargs only (here none), no env_params
@@ -110,6 +111,7 @@ def test_v01_run_directory_loads_with_its_old_env(resumed_pair, tmp_path):
     train(Run(fast_cfg(extra=legacy), 2, 2 * 8 * 16, str(old)), progress=False,
           evaluate=False)
     rec["total_steps"] = 2 * 8 * 16
+    del rec["config"]["ensemble_targets"]  # a key 0.1 did not have
     del rec["env_params"]
     (old / "config.json").write_text(json.dumps(rec))
     # a 0.1 checkpoint: the same arrays without the buffer's insertion iterations
@@ -125,6 +127,7 @@ def test_v01_run_directory_loads_with_its_old_env(resumed_pair, tmp_path):
     run = load_run(str(old))
     assert run.env.cfg.arena_size == 1.0 and not run.env.cfg.valid_spawns
     assert run.env.state_vector_dim == 12
+    assert run.cfg.ensemble_targets == "shared"  # what 0.1 did
     assert run.cfg.env_kwargs == {"horizon": 12, "arena_size": 1.0, "valid_spawns": False,
                                   "state_velocities": False}
     # its buffer vectors (12 wide) do not fit a 0.2 env: the rebuilt env is what loads them

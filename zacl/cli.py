@@ -1,4 +1,4 @@
-"""Command line: ``zacl train`` and ``zacl bench``.
+"""Command line: ``zacl train``, ``zacl envs``, ``zacl exploit``, ``zacl bench`` and more.
 
 Every bad value is reported as one line naming the option, with exit status 2, before
 anything is written.
@@ -21,6 +21,8 @@ examples:
       --set num_envs=200 --set env.num_obstacles=3
   zacl train predator-prey --algo fsp --curriculum zacl --steps 2e6 --out runs/fsp-zacl
   zacl train predator-prey --algo psro --set psro_population=3 --steps 3e6 --out runs/psro
+  zacl train --resume runs/zacl --steps 4000000     # continue runs/zacl to 4M steps
+  zacl envs predator-prey                           # every env.NAME parameter, with defaults
 
 algos (all on the same MAPPO learner; --curriculum combines with every one):
   zacl      self-play (latest vs latest) with the ZACL curriculum (3 critics per team)
@@ -33,11 +35,11 @@ algos (all on the same MAPPO learner; --curriculum combines with every one):
   psro      psro_population best responses per team to the other's Nash meta-strategy
             (payoff matrix simulated, meta-game solved by LP; payoff steps are samples)
   rnad      self-play on R-NaD's transformed reward (rnad_eta, rnad_reg_every)
-  zacl train --resume runs/zacl --steps 4000000
 
 --set keys (paper Table 2 defaults; see docs/design.md):
 {keys}
-  env.NAME=VALUE          environment parameter, e.g. env.num_predators=2, env.horizon=100
+  env.NAME=VALUE          environment parameter, e.g. env.num_predators=2, env.horizon=100;
+                          `zacl envs ENV` lists every one with its default
 
 Ctrl-C writes a checkpoint and prints the command that resumes the run.
 """
@@ -58,10 +60,145 @@ def _config_keys_help() -> str:
         if f.name in ("env", "env_kwargs", "algo"):
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        if isinstance(default, tuple):
-            default = ",".join(map(str, default))
-        lines.append(f"  {f.name + '=' + str(default):<24}{KEY_HELP.get(f.name, '')}")
+        lines.append(f"  {f.name + '=' + as_typed(default):<24}{KEY_HELP.get(f.name, '')}")
     return "\n".join(lines)
+
+
+def as_typed(value) -> str:
+    """A default as one would type it after ``--set key=``: true, auto, 64,64, 0.0005."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "auto"
+    if isinstance(value, tuple | list):
+        return ",".join(as_typed(v) for v in value)
+    return str(value)
+
+
+#: one line per built-in env for ``zacl envs``; other envs show their docstring's first line
+ENV_DESCRIPTIONS = {
+    "predator-prey": "the paper's predator-prey (Appendix B): MPE simple_tag physics, arena "
+                     "[-1,1]^2, 2 obstacles",
+    "predator-prey-sacl": "predator-prey in the SACL layout: 4 x 4 arena, corner spawns",
+    "hide-and-seek": "OpenAI's quadrant hide-and-seek (paper 5.2): a box, a ramp, a room "
+                     "with one door, locks, vision cones",
+    "hide-and-seek-ramp-use": "cooperative Ramp-Use (paper 5.4): the seeker must get the "
+                              "ramp to the room's wall to see the hider inside",
+    "rps": "rock-paper-scissors as a one-step game (exact exploitability)",
+    "biased-rps": "biased rock-paper-scissors (Nash 1/2, 1/3, 1/6) as a one-step game",
+    "grid-pursuit": "a tiny grid predator-prey game solved exactly (exact exploitability)",
+}
+
+
+def _env_description(name: str, env) -> str:
+    from zacl.envs import _REGISTRY
+
+    text = ENV_DESCRIPTIONS.get(name)
+    if text is None:
+        for obj in (_REGISTRY.get(name), type(env)):
+            doc = (getattr(obj, "__doc__", None) or "").strip()
+            if doc:
+                text = doc.splitlines()[0].rstrip(".")
+                break
+    sizes = " vs ".join(f"{t} x{n}" for t, n in zip(env.team_names, env.team_sizes,
+                                                     strict=True))
+    return f"{text + '; ' if text else ''}{sizes}, horizon {env.horizon}"
+
+
+def _field_comments(cls) -> dict:
+    """Comments of a config dataclass's fields in its source: the one after the field on
+    its line, else the comment lines just above it."""
+    import inspect
+    import io
+    import re
+    import textwrap
+    import tokenize
+
+    try:
+        lines = textwrap.dedent(inspect.getsource(cls)).splitlines()
+    except (OSError, TypeError):
+        return {}
+    out, above = {}, []
+    for ln in lines[1:]:
+        st = ln.strip()
+        if st.startswith("#"):
+            above.append(st.lstrip("#").strip())
+            continue
+        m = re.match(r"(\w+)\s*:", st)
+        if m:
+            try:
+                toks = list(tokenize.generate_tokens(io.StringIO(st + "\n").readline))
+            except (tokenize.TokenError, SyntaxError):
+                toks = []
+            trailing = [t.string.lstrip("#").strip() for t in toks if t.type == tokenize.COMMENT]
+            text = trailing[0] if trailing else " ".join(above)
+            if text:
+                out[m.group(1)] = text
+        above = []
+    return out
+
+
+def env_parameters(env) -> list[tuple[str, str, object, str]]:
+    """(name, type, default, comment) of every parameter of ``env``: the fields of its
+    ``cfg`` dataclass (values as this env builds them), else its constructor's keywords."""
+    import inspect
+
+    cfg = getattr(env, "cfg", None)
+    if dataclasses.is_dataclass(cfg):
+        notes = _field_comments(type(cfg))
+        return [(f.name, type(getattr(cfg, f.name)).__name__, getattr(cfg, f.name),
+                 notes.get(f.name, "")) for f in dataclasses.fields(cfg)]
+    rows = []
+    for p in inspect.signature(type(env).__init__).parameters.values():
+        if p.name in ("self", "name", "game") or p.default is inspect.Parameter.empty:
+            continue
+        value = getattr(env, p.name, p.default)
+        rows.append((p.name, type(value).__name__, value, ""))
+    return rows
+
+
+def _envs(args) -> int:
+    import textwrap
+
+    from zacl.envs import make, registered
+
+    prog = "zacl envs"
+    if args.name is not None and args.name not in registered():
+        return _fail(prog, f"NAME: unknown env {args.name!r} (registered: "
+                     f"{', '.join(registered())})")
+    out = []  # printed at once (a pipe into head gets it whole)
+    if args.name is None:
+        out.append("registered environments (`zacl envs NAME` lists its parameters):")
+        for name in registered():
+            out.append(textwrap.fill(_env_description(name, make(name)), 100,
+                                     initial_indent=f"  {name:<24}", subsequent_indent=" " * 26))
+        print("\n".join(out))
+        return 0
+    env = make(args.name)
+    out.append(f"{args.name}: {_env_description(args.name, env)}")
+    rows = env_parameters(env)
+    if rows:
+        out.append(f"parameters (set with --set env.NAME=VALUE; defaults of {args.name}):")
+        width = max(24, max(len(n) + len(as_typed(v)) + 3 for n, _, v, _ in rows))
+        for name, kind, value, note in rows:
+            head = f"  {name + '=' + as_typed(value):<{width}}{kind:<7}"
+            out.append(textwrap.fill(note, 100, initial_indent=head,
+                                     subsequent_indent=" " * len(head)) if note else head.rstrip())
+    else:
+        out.append("no parameters")
+    defaults = dict(getattr(env, "config_defaults", None) or {})
+    if defaults:
+        out.append(f"training defaults {args.name} sets (--set KEY=VALUE overrides them):")
+        plain = [f"{k}={as_typed(v)}" for k, v in defaults.items() if not isinstance(v, dict)]
+        lines = [", ".join(plain)] if plain else []
+        for key, value in defaults.items():
+            if isinstance(value, dict):  # "algo:NAME": defaults for that algo only
+                lines.append(f"with --algo {key.split(':', 1)[1]}: "
+                             + ", ".join(f"{k}={as_typed(v)}" for k, v in value.items()))
+        out += [textwrap.fill(ln, 100, initial_indent="  ", subsequent_indent="    ")
+                for ln in lines]
+    print("\n".join(out))
+    return 0
 
 
 def _steps(text: str) -> int:
@@ -101,7 +238,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG_TRAIN.format(keys=_config_keys_help()),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("env", nargs="?", metavar="ENV",
-                   help=f"environment name: {', '.join(registered())}")
+                   help=f"environment name: {', '.join(registered())} (`zacl envs ENV` lists "
+                   "its env.NAME parameters)")
     t.add_argument("--algo", choices=ALGOS, default=None, metavar="ALGO",
                    help=f"training scheme: {', '.join(ALGOS)} (see below); default zacl")
     t.add_argument("--curriculum", choices=CURRICULA, default=None,
@@ -207,6 +345,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="config override for the best responses")
     cp.add_argument("--no-progress", action="store_true", help="do not show progress bars")
 
+    ev = sub.add_parser("envs", help="list the registered environments, or one env's "
+                        "parameters (--set env.NAME=VALUE) with their defaults",
+                        description="Without NAME: every registered environment with a "
+                        "one-line description. With NAME: every parameter of that env "
+                        "(set with zacl train --set env.NAME=VALUE) with its type, default "
+                        "and meaning, and the training defaults the env changes.")
+    ev.add_argument("name", nargs="?", metavar="NAME", help="an environment name")
+
     pl = sub.add_parser("plot", help="learning curves of one or more runs",
                         description="Draw team returns, exploitability (exploit.json files in "
                         "or under the run directories), buffer statistics and hide-and-seek "
@@ -218,12 +364,14 @@ def build_parser() -> argparse.ArgumentParser:
     rd = sub.add_parser("render", help="render an episode of a trained run as a GIF",
                         description="Play one episode from the default initial distribution "
                         "with the run's trained policies (both teams) and write a GIF.")
-    rd.add_argument("run_dir", metavar="RUN_DIR")
-    rd.add_argument("--out", required=True, metavar="FILE.gif")
+    rd.add_argument("run_dir", metavar="RUN_DIR",
+                    help="a run directory written by zacl train (its checkpoint is played)")
+    rd.add_argument("--out", required=True, metavar="FILE.gif", help="the GIF file to write")
     rd.add_argument("--seed-index", type=int, default=0, help="which trained seed (default 0)")
     rd.add_argument("--episode-seed", type=int, default=0, help="PRNG seed of the episode")
     rd.add_argument("--greedy", action="store_true", help="most likely actions, not sampled")
-    rd.add_argument("--fps", type=float, default=10.0)
+    rd.add_argument("--fps", type=float, default=10.0,
+                    help="frames (env steps) per second of the GIF (default 10)")
 
     b = sub.add_parser("bench", help="measure env and training throughput on this machine",
                        description="Raw env steps/s (random actions) at several batch sizes, "
@@ -283,7 +431,7 @@ def _train(args) -> int:
             if args.curriculum is not None:
                 cfg = dataclasses.replace(cfg, curriculum=args.curriculum == "zacl")
             validate(cfg)
-            check_new_run_dir(args.out)
+            check_new_run_dir(args.out, resume_hint=True)
             try:
                 run = Run(cfg, args.seeds, args.steps or 2_000_000, args.out)
             except (TypeError, ValueError) as e:
@@ -464,6 +612,8 @@ def main(argv=None) -> int:
         return _table1(args)
     if args.command == "compare":
         return _compare(args)
+    if args.command == "envs":
+        return _envs(args)
     if args.command == "plot":
         return _plot(args)
     if args.command == "render":

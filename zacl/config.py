@@ -49,7 +49,7 @@ class TrainConfig:
     heads: int = 4  # attention: heads
     attn_blocks: int = 1  # attention: residual self-attention blocks
     ensemble: int = 0  # critics per team; 0 = by algo (zacl 3, mappo 1)
-    ensemble_targets: str = "shared"  # shared (GAE of the ensemble mean) | own (per member)
+    ensemble_targets: str = "own"  # own (each member's own GAE return) | shared (the mean's)
     # ZACL curriculum (paper Table 2, SPEC 2)
     curriculum: bool | None = None  # None = by algo (on for zacl, off for mappo)
     p_exp: float = 0.7
@@ -83,7 +83,10 @@ class TrainConfig:
         """Fill the algo-dependent defaults (curriculum switch, ensemble size)."""
         cur = (self.algo == "zacl") if self.curriculum is None else self.curriculum
         ens = self.ensemble or (3 if cur and self.score == "variance" else 1)
-        return dataclasses.replace(self, ensemble=ens, curriculum=cur)
+        # with one critic its own value is the ensemble mean: one canonical spelling
+        targets = "shared" if ens == 1 else self.ensemble_targets
+        return dataclasses.replace(self, ensemble=ens, curriculum=cur,
+                                   ensemble_targets=targets)
 
     @classmethod
     def for_env(cls, env: str, algo: str = "zacl", **kwargs) -> TrainConfig:
@@ -103,10 +106,17 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
-        d = dict(d)
+        """The config saved in a run's ``config.json``; a key added since the run was made
+        takes the value that reproduces the old behaviour (``LEGACY_DEFAULTS``)."""
+        d = {**LEGACY_DEFAULTS, **d}
         if "hidden" in d:
             d["hidden"] = tuple(d["hidden"])
         return cls(**d)
+
+
+#: for config keys added after zacl 0.1, the value that behaves as 0.1 did (runs saved
+#: without the key resume as they were trained)
+LEGACY_DEFAULTS = {"ensemble_targets": "shared"}
 
 
 KEY_HELP = {
@@ -134,9 +144,11 @@ KEY_HELP = {
     "heads": "attention: number of heads (must divide embed)",
     "attn_blocks": "attention: residual self-attention blocks",
     "ensemble": "critics per team (0 = 3 with the variance curriculum, else 1)",
-    "ensemble_targets": "critic targets: shared (every member regresses on the GAE return "
-                        "of the ensemble mean) | own (each member on its own value's)",
-    "curriculum": "state-buffer curriculum on/off (none = by algo; also --curriculum)",
+    "ensemble_targets": "critic targets: own (each member regresses on the GAE return "
+                        "bootstrapped on its own value; default) | shared (every member on "
+                        "that of the ensemble mean)",
+    "curriculum": "state-buffer curriculum: true | false | auto (on for zacl only); "
+                  "also --curriculum zacl|none",
     "p_exp": "probability that an episode starts from the buffer",
     "capacity": "buffer capacity K",
     "delta": "minimum state distance for insertion",
@@ -187,11 +199,25 @@ def _parse_value(text: str, current):
             return None
         raise ValueError(f"expected true/false, got {text!r}")
     if isinstance(current, int):
-        return int(text)
+        try:
+            v = float(text)  # "1e4" is an integer too
+        except ValueError:
+            v = None
+        if v is None or not v.is_integer():
+            raise ValueError(f"expected an integer, got {text!r}")
+        return int(text) if text.strip().lstrip("+-").isdigit() else int(v)
     if isinstance(current, float):
-        return float(text)
+        try:
+            return float(text)
+        except ValueError:
+            raise ValueError(f"expected a number, got {text!r}") from None
     if isinstance(current, tuple):
-        return tuple(int(x) for x in text.replace("(", "").replace(")", "").split(",") if x)
+        parts = [x.strip() for x in text.replace("(", "").replace(")", "").split(",")]
+        try:
+            return tuple(int(x) for x in parts if x)
+        except ValueError:
+            raise ValueError(f"expected comma-separated integers such as 64,64, got "
+                             f"{text!r}") from None
     return text
 
 

@@ -139,10 +139,21 @@ def _jsonable(x):
     return list(x) if isinstance(x, tuple) else x
 
 
-def check_new_run_dir(out: str) -> None:
-    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
-        raise RunDirError(f"--out: {out} already exists and is not empty (use --resume {out} "
-                          "to continue the run there, or pick another directory)")
+def check_new_run_dir(out: str, resume_hint: bool = False) -> None:
+    """Refuse an ``out`` that exists and is not an empty directory. ``resume_hint``: the
+    caller has ``--resume`` (``zacl train``), suggested when ``out`` holds a zacl run."""
+    if not os.path.exists(out):
+        return
+    if not os.path.isdir(out):
+        raise RunDirError(f"--out: {out} exists and is not a directory; pick another directory")
+    if not os.listdir(out):
+        return
+    if os.path.isfile(os.path.join(out, CONFIG_FILE)):
+        hint = (f"use --resume {out} to continue it, or pick another directory" if resume_hint
+                else "pick another directory")
+        raise RunDirError(f"--out: {out} already holds a zacl run ({hint})")
+    raise RunDirError(f"--out: {out} is not empty and holds no zacl run; pick a new or empty "
+                      "directory")
 
 
 def load_run(out: str, total_steps: int | None = None) -> Run:
@@ -231,10 +242,19 @@ def _phase_input(rec: dict, from_eval: bool) -> dict:
 
 
 def _progress(total: int, initial: int, enabled: bool):
+    """The progress bar (on stderr); follows the terminal's width, or is 80 columns wide
+    where the terminal reports fewer than 20 (a 0-column terminal would hide it)."""
+    import sys
+
     from tqdm import tqdm
 
+    try:
+        cols = os.get_terminal_size(sys.stderr.fileno()).columns
+    except (AttributeError, ValueError, OSError):  # not a terminal: tqdm's own default
+        cols = None
+    narrow = cols is not None and cols < 20
     return tqdm(total=total, initial=initial, unit="step", unit_scale=True, disable=not enabled,
-                dynamic_ncols=True, smoothing=0.3)
+                dynamic_ncols=not narrow, ncols=80 if narrow else None, smoothing=0.3)
 
 
 def _writer(out: str):
@@ -338,6 +358,10 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
         save()  # iteration 0: the directory is a resumable run from the start
     stop = _StopFlag()
     with stop:
+        if progress:
+            slow = run.cfg.network == "attention"
+            log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; first call, "
+                f"this can take {'several minutes' if slow else 'a minute'})")
         chunk = run.chunk_fn(ts).lower(ts, jnp.int32(1)).compile()
         estimator = None
         if run.generations:
@@ -381,11 +405,12 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
                         for key, val in rec.items():
                             if isinstance(val, float):
                                 writer.add_scalar(key, val, rec["env_steps"])
-                    bar.update(k * spi)
-                    n0, n1 = run.env.team_names
+                    n0, n1 = run.env.team_names  # training-episode returns, not the eval's
                     bar.set_postfix_str(
-                        f"sps={rec['sps']:.0f} {n0}={rec[f'{n0}_return']:.1f} "
-                        f"{n1}={rec[f'{n1}_return']:.1f} buf={rec['buffer_size']:.0f}")
+                        f"sps={rec['sps']:.0f} train_ret {n0}={rec[f'{n0}_return']:.1f} "
+                        f"{n1}={rec[f'{n1}_return']:.1f} buf={rec['buffer_size']:.0f}",
+                        refresh=False)
+                    bar.update(k * spi)  # one redraw, with the new postfix
                     if it - last_ckpt >= run.cfg.checkpoint_every:
                         save()
                         last_ckpt = it

@@ -14,9 +14,11 @@ seed (:mod:`zacl.evaluation.exploit`). It writes
   training curves of every method.
 
 Every method's run lives in ``OUT/<method>`` and its best response in
-``OUT/<method>/exploit``. Running the same command again resumes: finished runs and best
-responses are kept, an interrupted training run continues from its checkpoint, and an
-interrupted best response is started again.
+``OUT/<method>/exploit``. Everything that can be checked before training is checked for
+every method first (configs, PSRO's budget, the best responses' configs, the team name):
+a bad option fails in seconds and leaves ``OUT`` untouched. Running the same command again
+resumes: finished runs and best responses are kept, an interrupted training run continues
+from its checkpoint, and an interrupted best response is started again.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import os
 import shutil
 import time
 
-from zacl.config import TrainConfig, apply_overrides, validate
+from zacl.config import ConfigError, TrainConfig, apply_overrides, validate
 
 #: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds)
 METHODS = (
@@ -42,21 +44,60 @@ DEFAULT_STEPS = 1_000_000
 PAPER_STEPS = 15_000_000
 
 
-def _train_or_resume(cfg, seeds, steps, out, progress, log):
-    from zacl.train import SUMMARY_FILE, Run, load_run, train
+def _plan_training(cfg, seeds, steps, out, measured):
+    """What training ``out`` needs, built (and so checked) without writing anything:
+    ``("kept", summary, run)`` for a finished run (run None when its best response is
+    ``measured`` too: nothing is left to run), ``("resume", None, run)`` or
+    ``("new", None, run)``."""
+    from zacl.train import SUMMARY_FILE, Run, load_run
 
     if os.path.isfile(os.path.join(out, SUMMARY_FILE)):
         with open(os.path.join(out, SUMMARY_FILE)) as f:
             summary = json.load(f)
         if summary.get("env_steps", 0) >= steps or cfg.algo == "psro":
-            log(f"  {out}: already trained, kept")
-            return summary
+            return "kept", summary, None if measured else load_run(out)
     if os.path.isfile(os.path.join(out, "checkpoint.npz")):
-        log(f"  {out}: resuming from its checkpoint")
-        run = load_run(out, steps)
-        return train(run, resume=True, progress=progress, evaluate=False, log=log)
-    run = Run(cfg, seeds, steps, out)
-    return train(run, progress=progress, evaluate=False, log=log)
+        return "resume", None, load_run(out, steps)
+    try:
+        return "new", None, Run(cfg, seeds, steps, out)
+    except (TypeError, ValueError) as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError("--set env.*", str(e)) from None
+
+
+def _preflight(out, chosen, env, team, steps, seeds, br_steps, overrides):
+    """Every check that does not need a trained policy, for every method, before any
+    training: each method's config, its run (PSRO's budget), the team, and the best
+    response's config and run. Raises ConfigError or RunDirError naming the method."""
+    from zacl.evaluation.exploit import EXPLOIT_FILE, br_config, frozen_capacity
+    from zacl.train import Run, RunDirError
+
+    plans = []
+    for key, label, algo, mult, paper, paper_std in chosen:
+        try:
+            cfg = apply_overrides(TrainConfig.for_env(env, algo), overrides or [])
+            validate(cfg)
+            run_dir = os.path.join(out, key)
+            ex_dir = os.path.join(run_dir, "exploit")
+            measured = os.path.isfile(os.path.join(ex_dir, EXPLOIT_FILE))
+            state, summary, run = _plan_training(cfg, seeds, steps * mult, run_dir, measured)
+            if run is not None:
+                names = run.env.team_names
+                if team not in names:
+                    raise ConfigError("--team", f"{env} has teams {names[0]!r} and "
+                                      f"{names[1]!r}, not {team!r}")
+                if not measured:
+                    f = names.index(team)
+                    cap = frozen_capacity(run.trainer, f)
+                    Run(br_config(run.cfg, cap), run.seeds, br_steps, ex_dir, frozen=(f, cap))
+        except ConfigError as e:
+            msg = str(e)[len(e.option) + 2:]
+            raise ConfigError(e.option, f"method {key}: {msg}") from None
+        except RunDirError as e:
+            raise RunDirError(f"method {key}: {e}") from None
+        plans.append((key, label, algo, mult, paper, paper_std, run_dir, state, summary, run))
+    return plans
 
 
 def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 2, br_steps: int | None = None,
@@ -64,18 +105,23 @@ def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 2, br_steps: int |
            env: str = "predator-prey", team: str = "prey", progress: bool = True,
            log=print) -> dict:
     from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
+    from zacl.train import train
 
     br_steps = br_steps or steps
     chosen = [m for m in METHODS if methods is None or m[0] in methods]
+    plans = _preflight(out, chosen, env, team, steps, seeds, br_steps, overrides)
     os.makedirs(out, exist_ok=True)
     rows = []
-    for key, label, algo, mult, paper, paper_std in chosen:
+    for key, label, algo, mult, paper, paper_std, run_dir, state, summary, run in plans:
         t0 = time.perf_counter()
-        cfg = apply_overrides(TrainConfig.for_env(env, algo), overrides or [])
-        validate(cfg)
-        run_dir = os.path.join(out, key)
         log(f"{label}: training {algo} for {steps * mult:,} env steps x {seeds} seed(s)")
-        summary = _train_or_resume(cfg, seeds, steps * mult, run_dir, progress, log)
+        if state == "kept":
+            log(f"  {run_dir}: already trained, kept")
+        else:
+            if state == "resume":
+                log(f"  {run_dir}: resuming from its checkpoint")
+            summary = train(run, resume=state == "resume", progress=progress, evaluate=False,
+                            log=log)
         ex_dir = os.path.join(run_dir, "exploit")
         ex_file = os.path.join(ex_dir, EXPLOIT_FILE)
         if os.path.isfile(ex_file):

@@ -480,7 +480,7 @@ class Trainer:
             term, trunc = traj.terminated[:, blk], traj.truncated[:, blk]
             adv, ret = gae(traj.reward[:, blk, i], v, nv, term, trunc, cfg.gamma,
                            cfg.gae_lambda)
-            if cfg.ensemble_targets == "own":
+            if cfg.ensemble_targets == "own" and m > 1:
                 # Each member bootstraps on its own value (SACL's code): (m, T, b) returns.
                 v_all = vn.denormalize(v_out)
                 nv_all = self._team_values(cp, vn, final_glob)
