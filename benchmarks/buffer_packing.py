@@ -34,24 +34,14 @@ import time
 import jax
 import numpy as np
 
+from zacl.config import _parse_env_value
 from zacl.envs import make
 
 
 def _parse(spec: str) -> dict:
-    out = {}
-    for item in filter(None, spec.split(",")):
-        k, v = item.split("=")
-        if v in ("True", "False"):
-            out[k] = v == "True"
-        else:
-            try:
-                out[k] = int(v)
-            except ValueError:
-                try:
-                    out[k] = float(v)
-                except ValueError:
-                    out[k] = v
-    return out
+    """``k=v,k=v`` env parameters, each value read as ``--set env.k=v`` reads it."""
+    return {k: _parse_env_value(v) for k, v in
+            (item.split("=", 1) for item in filter(None, spec.split(",")))}
 
 
 def rho0_states(env, n: int, key):
