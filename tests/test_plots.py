@@ -169,7 +169,8 @@ def test_missing_matplotlib_says_how_to_install(tmp_path, monkeypatch):
         if name == "matplotlib" or name.startswith("matplotlib."):
             monkeypatch.delitem(sys.modules, name)
     monkeypatch.setitem(sys.modules, "matplotlib", None)
-    with pytest.raises(ImportError, match=r"pip install 'zacl\[plot\]'"):
+    with pytest.raises(ImportError, match=r"pip install matplotlib \(from a zacl checkout: "
+                       r"pip install '\.\[plot\]'\)"):
         plot_runs([str(a)], str(tmp_path / "x.png"))
 
 

@@ -233,8 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
         "train", help="train ZACL or MAPPO on a registered environment (or resume a run)",
         description="Train ZACL (MAPPO + value-ensemble curriculum) or plain MAPPO. Shows a "
         "progress bar, writes DIR/config.json, DIR/metrics.jsonl, DIR/checkpoint.npz, "
-        "DIR/summary.json (and TensorBoard events in DIR/tb if tensorboardX is installed), "
-        "then prints an evaluation against random opponents.",
+        "DIR/summary.json (and TensorBoard events in DIR/tb if tensorboardX is installed; a "
+        "Weights & Biases run with --wandb), then prints an evaluation against random "
+        "opponents.",
         epilog=EPILOG_TRAIN.format(keys=_config_keys_help()),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("env", nargs="?", metavar="ENV",
@@ -258,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     t.add_argument("--no-eval", action="store_true",
                    help="skip the evaluation against random opponents at the end")
+    t.add_argument("--wandb", nargs="?", const="zacl", default=None, metavar="PROJECT",
+                   help="also log every scalar to Weights & Biases, in PROJECT (default zacl; "
+                   "pip install '.[wandb]'; WANDB_MODE=offline logs to DIR/wandb)")
 
     e = sub.add_parser(
         "exploit", help="exploitability: train a best response to a frozen team of a run",
@@ -362,8 +366,11 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--labels", default=None, help="comma-separated legend labels")
 
     rd = sub.add_parser("render", help="render an episode of a trained run as a GIF",
-                        description="Play one episode from the default initial distribution "
-                        "with the run's trained policies (both teams) and write a GIF.")
+                        description="Play one episode with the run's trained policies (both "
+                        "teams) from the default initial distribution (or, with --start "
+                        "buffer, from a state of the run's curriculum buffer) and write a GIF. "
+                        "Every frame shows the step, both teams' returns so far, where the "
+                        "episode started, and a legend of the colours.")
     rd.add_argument("run_dir", metavar="RUN_DIR",
                     help="a run directory written by zacl train (its checkpoint is played)")
     rd.add_argument("--out", required=True, metavar="FILE.gif", help="the GIF file to write")
@@ -372,6 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--greedy", action="store_true", help="most likely actions, not sampled")
     rd.add_argument("--fps", type=float, default=10.0,
                     help="frames (env steps) per second of the GIF (default 10)")
+    rd.add_argument("--start", choices=("default", "buffer"), default="default",
+                    help="where the episode starts: a draw from the env's default "
+                    "distribution (default), or a state of the run's curriculum buffer drawn "
+                    "as training draws them (by score)")
 
     b = sub.add_parser("bench", help="measure env and training throughput on this machine",
                        description="Raw env steps/s (random actions) at several batch sizes, "
@@ -395,9 +406,23 @@ def _fail(prog: str, msg: str) -> int:
 
 def _train(args) -> int:
     from zacl import envs
-    from zacl.train import Run, RunDirError, check_new_run_dir, format_summary, load_run, train
+    from zacl.train import (
+        WANDB_HINT,
+        LoggerError,
+        Run,
+        RunDirError,
+        check_new_run_dir,
+        format_summary,
+        load_run,
+        train,
+    )
 
     prog = "zacl train"
+    if args.wandb is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("wandb") is None:
+            return _fail(prog, WANDB_HINT)
     try:
         if args.resume:
             if (args.env or args.algo or args.out or args.set or args.seeds != 1
@@ -454,9 +479,11 @@ def _train(args) -> int:
         return _fail(prog, str(e))
     try:
         summary = train(run, resume=resume, progress=not args.no_progress,
-                        evaluate=not args.no_eval)
+                        evaluate=not args.no_eval, wandb_project=args.wandb)
     except KeyboardInterrupt:
         return 130
+    except LoggerError as e:
+        return _fail(prog, str(e))
     print(format_summary(run, summary))
     return 0
 
@@ -583,10 +610,25 @@ def _render(args) -> int:
     except RunDirError as e:
         return _fail(prog, str(e))
     params = jax.tree.map(lambda x: x[args.seed_index], ts.actor_params)
+    init, start = None, None  # None: the renderers say "start: default distribution (rho_0)"
+    if args.start == "buffer":
+        from zacl.curriculum.buffer import sample_indices
+
+        if ts.buffer is None:
+            return _fail(prog, "--start: the run has no curriculum buffer (trained without "
+                         "--curriculum zacl); use --start default")
+        buf = jax.tree.map(lambda x: x[args.seed_index], ts.buffer)
+        if int(buf.size) == 0:
+            return _fail(prog, "--start: the run's curriculum buffer is empty")
+        idx = int(sample_indices(buf, jax.random.PRNGKey(args.episode_seed + 1), 1,
+                                 run.cfg.score_floor)[0])
+        init = jax.tree.map(lambda x: x[idx], buf.states)
+        start = (f"start: curriculum buffer state {idx} (score {float(buf.scores[idx]):.3g}; "
+                 f"{int(buf.size)} stored)")
     states, rewards, _ = play_episode(run.trainer, params, jax.random.PRNGKey(args.episode_seed),
-                                      greedy=args.greedy)
+                                      greedy=args.greedy, init_state=init)
     try:
-        frames = frames_for(run.env, states, rewards)
+        frames = frames_for(run.env, states, rewards, start=start)
         save_gif(frames, args.out, fps=args.fps)
     except (ValueError, ImportError) as e:
         return _fail(prog, str(e))

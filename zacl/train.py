@@ -7,7 +7,9 @@ A run directory holds:
 - ``checkpoint.npz``: the whole vmapped training state (plain arrays, no pickle), written
   atomically every ``checkpoint_every`` iterations, at the end and on Ctrl-C;
 - ``summary.json``: written at the end (env steps, wall time, throughput, evaluation);
-- ``tb/``: TensorBoard events when ``tensorboardX`` is installed.
+- ``tb/``: TensorBoard events when ``tensorboardX`` is installed;
+- ``wandb/``: the Weights & Biases run's local files with ``wandb_project`` (``--wandb``),
+  unless ``WANDB_DIR`` says where.
 
 Resuming continues exactly: the iteration is a pure function of the checkpointed state, so
 N steps and then a resume to 2N gives the same parameters as 2N in one go.
@@ -257,12 +259,65 @@ def _progress(total: int, initial: int, enabled: bool):
                 dynamic_ncols=not narrow, ncols=80 if narrow else None, smoothing=0.3)
 
 
-def _writer(out: str):
+class LoggerError(RuntimeError):
+    """An optional logger that was asked for (``--wandb``) cannot start (one-line message)."""
+
+
+WANDB_HINT = ("--wandb: needs the wandb package: pip install wandb (from a zacl checkout: "
+              "pip install '.[wandb]')")
+
+
+class _Writers:
+    """The optional scalar loggers: TensorBoard (``tb/``, when tensorboardX is installed)
+    and a Weights & Biases run. Both get every float of a log record, against env steps."""
+
+    def __init__(self, tb, wb):
+        self.tb, self.wb = tb, wb
+
+    def log(self, rec: dict) -> None:
+        scalars = {k: v for k, v in rec.items() if isinstance(v, float)}
+        if self.tb is not None:
+            for key, val in scalars.items():
+                self.tb.add_scalar(key, val, rec["env_steps"])
+        if self.wb is not None:
+            self.wb.log({**scalars, "env_steps": rec["env_steps"]})
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+        if self.wb is not None:
+            self.wb.finish()
+
+
+def _wandb_run(out: str, project: str, config: dict | None):
+    """A W&B run named after the run directory, its files under ``$WANDB_DIR`` or ``out``
+    (``out/wandb/``), charted against ``env_steps``."""
+    try:
+        import wandb
+    except ImportError:
+        raise LoggerError(WANDB_HINT) from None
+    try:
+        wb = wandb.init(project=project, name=os.path.basename(os.path.abspath(out)),
+                        config=config, dir=os.environ.get("WANDB_DIR") or out,
+                        settings=wandb.Settings(console="off", quiet=True))
+    except Exception as e:  # no login, no network, a bad project name, ...
+        raise LoggerError(f"--wandb: cannot start a W&B run ({' '.join(str(e).split())}); "
+                          "run `wandb login`, or set WANDB_MODE=offline") from None
+    wb.define_metric("env_steps")
+    wb.define_metric("*", step_metric="env_steps")
+    return wb
+
+
+def _writer(out: str, wandb_project: str | None = None, config: dict | None = None):
+    """The run's scalar loggers, or None when there are none."""
+    wb = _wandb_run(out, wandb_project, config) if wandb_project is not None else None
     try:
         from tensorboardX import SummaryWriter
     except ImportError:
-        return None
-    return SummaryWriter(os.path.join(out, "tb"))
+        tb = None
+    else:
+        tb = SummaryWriter(os.path.join(out, "tb"))
+    return None if tb is None and wb is None else _Writers(tb, wb)
 
 
 def _truncate_metrics(path: str, iteration: int) -> None:
@@ -315,8 +370,11 @@ class _StopFlag:
 
 
 def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool = True,
-          log=print) -> dict:
-    """Run (or resume) training to ``run.total_steps``; returns the summary dict."""
+          log=print, wandb_project: str | None = None) -> dict:
+    """Run (or resume) training to ``run.total_steps``; returns the summary dict.
+
+    ``wandb_project``: also log every scalar to a Weights & Biases run in that project
+    (needs ``pip install '.[wandb]'``; raises :class:`LoggerError` if it cannot start)."""
     validate(run.cfg)
     os.makedirs(run.out, exist_ok=True)
     template = run.init_state()
@@ -358,6 +416,7 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
         save()  # iteration 0: the directory is a resumable run from the start
     stop = _StopFlag()
     with stop:
+        writer = _writer(run.out, wandb_project, run.config_record())  # before compiling
         if progress:
             slow = run.cfg.network == "attention"
             log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; first call, "
@@ -369,7 +428,6 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
 
             estimator = psro.PayoffEstimator(run.trainer)
         compile_s = time.perf_counter() - start
-        writer = _writer(run.out)
         bar = _progress(run.total_iters * spi, done_iters * spi, progress)
         try:
             with open(run.path(METRICS_FILE), "a") as mf:
@@ -402,9 +460,7 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
                     mf.write(json.dumps(rec) + "\n")
                     mf.flush()
                     if writer is not None:
-                        for key, val in rec.items():
-                            if isinstance(val, float):
-                                writer.add_scalar(key, val, rec["env_steps"])
+                        writer.log(rec)
                     n0, n1 = run.env.team_names  # training-episode returns, not the eval's
                     bar.set_postfix_str(
                         f"sps={rec['sps']:.0f} train_ret {n0}={rec[f'{n0}_return']:.1f} "

@@ -122,8 +122,9 @@ def make_matchup(trainer, episodes: int):
     return jax.jit(play)
 
 
-def play_episode(trainer, actor_params, key, greedy: bool = False):
-    """One episode of ``trainer``'s two actors from the default initial distribution.
+def play_episode(trainer, actor_params, key, greedy: bool = False, init_state=None):
+    """One episode of ``trainer``'s two actors from the default initial distribution, or
+    from ``init_state`` (one env state, e.g. a curriculum buffer's) where given.
 
     Returns ``(states, rewards, infos)``: the states with a leading axis of horizon + 1
     (the start, then the state after every step; held once the episode has ended), team
@@ -157,15 +158,15 @@ def play_episode(trainer, actor_params, key, greedy: bool = False):
         return (nxt, alive), (nxt, r, info)
 
     @jax.jit
-    def run(key):
+    def run(key, init):
         k0, key = jax.random.split(key)
-        s0 = env.sample_initial_state(k0)
+        s0 = env.sample_initial_state(k0) if init is None else init
         _, (states, rewards, infos) = jax.lax.scan(step, (s0, jnp.ones((), bool)),
                                                    jax.random.split(key, env.horizon))
         states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), s0, states)
         return states, rewards, infos
 
-    return run(key)
+    return run(key, init_state)
 
 
 def make_episode_stats(trainer, episodes: int):

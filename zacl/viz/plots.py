@@ -23,7 +23,7 @@ one figure with, as the data allow:
 
 :func:`plot_table1` draws our exploitability per method beside the paper's numbers.
 
-matplotlib is imported lazily (``pip install 'zacl[plot]'``) and only its Agg canvas is used,
+matplotlib is imported lazily (``pip install '.[plot]'``) and only its Agg canvas is used,
 so the global pyplot backend of an interactive session is left alone. Nothing is printed.
 """
 
@@ -38,7 +38,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-_INSTALL_HINT = "plotting needs matplotlib: pip install 'zacl[plot]'"
+_INSTALL_HINT = ("plotting needs matplotlib: pip install matplotlib (from a zacl checkout: "
+                 "pip install '.[plot]')")
 
 
 def _matplotlib():
