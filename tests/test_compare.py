@@ -73,6 +73,13 @@ def test_compare_end_to_end_and_resume(tmp_path):
     assert again["rows"] == res["rows"]
     assert os.path.getmtime(os.path.join(out, "mappo", "at-320", "br-0",
                                          "exploit.json")) == mtime
+    # a best response killed before its first checkpoint (only config.json) starts again
+    br = os.path.join(out, "ent", "at-320", "br-0")
+    os.remove(os.path.join(br, "exploit.json"))
+    os.remove(os.path.join(br, "checkpoint.npz"))
+    again = cmp.compare(out, **kw)
+    assert os.path.isfile(os.path.join(br, "exploit.json"))
+    assert [r["method"] for r in again["rows"]] == ["mappo", "ent"]
     # other options on the same directory: one clear refusal, before any training
     with pytest.raises(ConfigError, match="seeds"):
         cmp.compare(out, **{**kw, "seeds": 3})

@@ -181,6 +181,9 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
                 br_dir = os.path.join(snap, f"br-{r}")
                 if os.path.isfile(os.path.join(br_dir, EXPLOIT_FILE)):
                     continue
+                if os.path.isdir(br_dir) and not os.path.isfile(
+                        os.path.join(br_dir, "checkpoint.npz")):
+                    shutil.rmtree(br_dir)  # killed before its first checkpoint: start again
                 br_steps = int(round(br_mult * p))
                 log(f"{m['name']} at {p:,}: best response {r + 1}/{br_seeds} for "
                     f"{br_steps:,} env steps")
