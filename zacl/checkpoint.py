@@ -57,8 +57,8 @@ def load(path: str, template, optional: tuple[str, ...] = ()):
     items, treedef = _flatten(template)
     want_paths = [p for p, _ in items]
     missing = [p for p in want_paths if p not in stored]
-    if (any(not p.endswith(optional) for p in missing) if optional else missing) or (
-            [p for p in want_paths if p in stored] != paths):
+    may_miss = [p for p in missing if optional and p.endswith(optional)]
+    if missing != may_miss or [p for p in want_paths if p in stored] != paths:
         raise ValueError(f"{path}: checkpoint structure does not match this configuration")
     leaves = []
     for p, want in items:

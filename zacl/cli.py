@@ -508,7 +508,6 @@ def _exploit(args) -> int:
 
 def _table1(args) -> int:
     from zacl.experiments.table1 import DEFAULT_STEPS, METHODS, PAPER_STEPS, format_table, table1
-    from zacl.train import RunDirError
 
     prog = "zacl table1"
     steps = args.steps or (PAPER_STEPS if args.paper_budget else DEFAULT_STEPS)
@@ -520,27 +519,37 @@ def _table1(args) -> int:
         bad = [m for m in methods if m not in known]
         if bad:
             return _fail(prog, f"--methods: unknown {', '.join(bad)} (known: {', '.join(known)})")
-    try:
-        cfg = apply_overrides(TrainConfig(), args.set)
-        validate(cfg)
-        if os.path.exists(args.out) and not os.path.isdir(args.out):
-            raise RunDirError(f"--out: {args.out} exists and is not a directory")
+    def run():
+        validate(apply_overrides(TrainConfig(), args.set))
         table1(args.out, steps=steps, seeds=seeds, br_steps=args.br_steps, methods=methods,
                overrides=args.set, progress=not args.no_progress)
+
+    return _experiment(prog, args.out, run, lambda: format_table(args.out),
+                       "table1.md, table1.json, table1.png, curves.png")
+
+
+def _experiment(prog: str, out: str, run, report, written: str) -> int:
+    """Run a resumable experiment command: one line and exit 2 for bad input, the resume
+    hint on Ctrl-C, the report and the files written at the end."""
+    from zacl.train import RunDirError
+
+    try:
+        if os.path.exists(out) and not os.path.isdir(out):
+            raise RunDirError(f"--out: {out} exists and is not a directory")
+        run()
     except (ConfigError, RunDirError) as e:
         return _fail(prog, str(e))
     except KeyboardInterrupt:
-        print(f"interrupted; run the same command again to resume in {args.out}")
+        print(f"interrupted; run the same command again to resume in {out}")
         return 130
-    print(format_table(args.out))
-    print(f"written: {args.out}/table1.md, table1.json, table1.png, curves.png")
+    print(report())
+    print(f"written: {out}/{written}")
     return 0
 
 
 def _compare(args) -> int:
     from zacl.envs import registered
     from zacl.experiments.compare import compare, format_report
-    from zacl.train import RunDirError
 
     prog = "zacl compare"
     methods = []
@@ -552,21 +561,14 @@ def _compare(args) -> int:
                      f"{', '.join(registered())})")
     if not args.br_mult > 0:
         return _fail(prog, f"--br-mult: must be > 0, got {args.br_mult}")
-    try:
-        if os.path.exists(args.out) and not os.path.isdir(args.out):
-            raise RunDirError(f"--out: {args.out} exists and is not a directory")
+    def run():
         compare(args.out, args.env, methods, steps=args.steps, seeds=args.seeds,
                 points=args.points, br_mult=args.br_mult, br_seeds=args.br_seeds,
                 team=args.team, overrides=args.set, br_overrides=args.br_set,
                 progress=not args.no_progress)
-    except (ConfigError, RunDirError) as e:
-        return _fail(prog, str(e))
-    except KeyboardInterrupt:
-        print(f"interrupted; run the same command again to resume in {args.out}")
-        return 130
-    print(format_report(args.out))
-    print(f"written: {args.out}/compare.md, compare.json, compare.png, curves.png")
-    return 0
+
+    return _experiment(prog, args.out, run, lambda: format_report(args.out),
+                       "compare.md, compare.json, compare.png, curves.png")
 
 
 def _plot(args) -> int:
