@@ -208,8 +208,8 @@ MULTI = textwrap.dedent("""
     run = Run(apply_overrides(TrainConfig(), fast + ["devices=1"]), 2, 6 * 8 * 16, "/x")
     ts = run.init_state()
     f = run.chunk_fn()
-    ts, _ = f(ts, 3)
-    ts, _ = f(ts, 3)
+    ts, _, _ = f(ts, 3)
+    ts, _, _ = f(ts, 3)
     out[1] = [np.asarray(x) for x in jax.tree.leaves(ts)]
     # two devices: the whole host loop (several calls of the compiled, sharded chunk)
     run = Run(apply_overrides(TrainConfig(), fast + ["devices=2"]), 2, 6 * 8 * 16, sys.argv[2])

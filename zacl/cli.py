@@ -400,6 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _fail(prog: str, msg: str) -> int:
+    """One line on stderr, exit status 2; with ``ZACL_DEBUG=1`` the traceback of the
+    exception being handled (if any) comes first."""
+    if os.environ.get("ZACL_DEBUG") and sys.exc_info()[0] is not None:
+        import traceback
+
+        traceback.print_exc()
     print(f"{prog}: error: {msg}", file=sys.stderr)
     return 2
 
@@ -408,7 +414,9 @@ def _train(args) -> int:
     from zacl import envs
     from zacl.train import (
         WANDB_HINT,
+        Interrupted,
         LoggerError,
+        NonFiniteError,
         Run,
         RunDirError,
         check_new_run_dir,
@@ -429,13 +437,7 @@ def _train(args) -> int:
                     or args.curriculum):
                 return _fail(prog, "--resume: give only --steps with --resume (the run's own "
                              "config is used)")
-            try:
-                run = load_run(args.resume, args.steps)
-            except (KeyError, TypeError, ValueError) as e:
-                if isinstance(e, ConfigError | RunDirError):
-                    raise
-                raise RunDirError(f"--resume: {args.resume}/config.json is not a valid zacl "
-                                  f"config ({e})") from None
+            run = load_run(args.resume, args.steps)
             if run.generations and args.steps is not None:
                 with open(run.path("config.json")) as f:
                     planned = json.load(f)["total_steps"]
@@ -466,31 +468,32 @@ def _train(args) -> int:
             resume = False
         validate(run.cfg)
         if resume:
-            try:
-                done = _checkpoint_iteration(run)
-            except Exception as e:  # a truncated or foreign file
-                raise RunDirError(f"--resume: cannot read {run.path('checkpoint.npz')}: "
-                                  f"{e}") from None
-            if done >= run.total_iters:
+            done = _checkpoint_iteration(run)
+            if done >= run.total_iters and os.path.isfile(run.path("summary.json")):
                 print(f"{run.out} already holds {done * run.trainer.steps_per_iteration:,} env "
                       f"steps (>= {run.total_steps:,}); nothing to do")
                 return 0
-    except (ConfigError, RunDirError) as e:
-        return _fail(prog, str(e))
-    try:
         summary = train(run, resume=resume, progress=not args.no_progress,
                         evaluate=not args.no_eval, wandb_project=args.wandb)
+    except (ConfigError, RunDirError, LoggerError) as e:
+        return _fail(prog, str(e))
+    except NonFiniteError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except Interrupted as e:
+        if not e.checkpointed:
+            print(f"{prog}: stopped at once; the last checkpoint is kept (continue with: zacl "
+                  f"train --resume {run.out})", file=sys.stderr)
+        return e.exit_code
     except KeyboardInterrupt:
         return 130
-    except LoggerError as e:
-        return _fail(prog, str(e))
     print(format_summary(run, summary))
     return 0
 
 
 def _exploit(args) -> int:
     from zacl.evaluation.exploit import exploit, format_result
-    from zacl.train import RunDirError
+    from zacl.train import NonFiniteError, RunDirError
 
     prog = "zacl exploit"
     try:
@@ -499,8 +502,11 @@ def _exploit(args) -> int:
                          progress=not args.no_progress)
     except (ConfigError, RunDirError) as e:
         return _fail(prog, str(e).replace("--resume: ", "RUN_DIR: "))
-    except KeyboardInterrupt:
-        return 130
+    except NonFiniteError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt as e:
+        return getattr(e, "exit_code", 130)
     print(format_result(result))
     print(f"written: {args.out}/exploit.json")
     return 0
@@ -531,7 +537,7 @@ def _table1(args) -> int:
 def _experiment(prog: str, out: str, run, report, written: str) -> int:
     """Run a resumable experiment command: one line and exit 2 for bad input, the resume
     hint on Ctrl-C, the report and the files written at the end."""
-    from zacl.train import RunDirError
+    from zacl.train import NonFiniteError, RunDirError
 
     try:
         if os.path.exists(out) and not os.path.isdir(out):
@@ -539,9 +545,12 @@ def _experiment(prog: str, out: str, run, report, written: str) -> int:
         run()
     except (ConfigError, RunDirError) as e:
         return _fail(prog, str(e))
-    except KeyboardInterrupt:
+    except NonFiniteError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt as e:
         print(f"interrupted; run the same command again to resume in {out}")
-        return 130
+        return getattr(e, "exit_code", 130)
     print(report())
     print(f"written: {out}/{written}")
     return 0
@@ -642,10 +651,15 @@ def _render(args) -> int:
 
 
 def _checkpoint_iteration(run) -> int:
+    """The iteration ``run``'s checkpoint holds (0 when it has none yet); RunDirError for a
+    file that is not a readable checkpoint of this run's config."""
     import numpy as np
 
-    with np.load(run.path("checkpoint.npz"), allow_pickle=False) as z:
-        return int(json.loads(str(z["__meta__"]))["iteration"])
+    from zacl.train import read_checkpoint
+
+    if not os.path.isfile(run.path("checkpoint.npz")):
+        return 0
+    return int(np.asarray(read_checkpoint(run)[1]["iteration"]))
 
 
 def main(argv=None) -> int:
@@ -671,5 +685,29 @@ def main(argv=None) -> int:
     return 2
 
 
+def console() -> None:
+    """The ``zacl`` command. After a signal it leaves through ``os._exit``: the checkpoint
+    and logs are written and closed by then, and a compilation still running in its worker
+    thread must not meet the interpreter's shutdown."""
+    import signal
+
+    from zacl import train
+
+    def leave(signum, frame):  # outside a run (before it, or after it stopped)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(128 + signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, leave)
+    train._Signals.exit_at_once = True
+    code = main()
+    if code in (130, 143):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -8,7 +8,11 @@ Environment parameters travel in ``env_kwargs`` and are set with ``--set env.NAM
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import numbers
+import types
+import typing
 from dataclasses import dataclass, field
 
 #: training schemes; ``zacl`` is self-play with the curriculum, ``mappo`` self-play without
@@ -77,6 +81,7 @@ class TrainConfig:
     # host loop
     iters_per_call: int = 10  # iterations scanned inside one jitted call
     checkpoint_every: int = 50  # iterations between checkpoints
+    checkpoint_minutes: float = 5.0  # and at most this much training time between them
     devices: int = 1  # shard the seed axis over this many devices
 
     def resolved(self) -> TrainConfig:
@@ -107,10 +112,20 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
         """The config saved in a run's ``config.json``; a key added since the run was made
-        takes the value that reproduces the old behaviour (``LEGACY_DEFAULTS``)."""
+        takes the value that reproduces the old behaviour (``LEGACY_DEFAULTS``).
+
+        Every known key is checked against its field's type (a hand-edited file fails
+        here, naming the key, instead of deep inside training); an unknown key is left
+        to the constructor, which refuses it with a ``TypeError`` as it always has.
+        """
+        if not isinstance(d, dict):
+            raise ConfigError("config.json: config", f"expected an object of settings, got "
+                              f"{_json_text(d)}")
         d = {**LEGACY_DEFAULTS, **d}
-        if "hidden" in d:
-            d["hidden"] = tuple(d["hidden"])
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if f.name in d:
+                d[f.name] = _from_json(f.name, d[f.name], hints[f.name])
         return cls(**d)
 
 
@@ -176,6 +191,8 @@ KEY_HELP = {
     "rnad_reg_every": "iterations between R-NaD regularisation-policy updates",
     "iters_per_call": "iterations per jitted call (= per log point)",
     "checkpoint_every": "iterations between checkpoints",
+    "checkpoint_minutes": "minutes of training between checkpoints at most (also cuts a "
+                          "jitted call short, at an iteration boundary)",
     "devices": "devices to shard the seeds over",
 }
 
@@ -186,6 +203,68 @@ class ConfigError(ValueError):
     def __init__(self, option: str, message: str):
         super().__init__(f"{option}: {message}")
         self.option = option
+
+
+#: what a config.json value of each field type must be, in words
+_EXPECTED = {str: "a string", int: "an integer", float: "a finite number",
+             bool: "true or false", tuple: "a list of integers such as [64, 64]",
+             dict: "an object such as {\"arena_size\": 2.0}"}
+
+
+def _json_text(value) -> str:
+    """``value`` as it reads in a JSON file (``"abc"``, ``2.5``, ``NaN``), for messages."""
+    try:
+        return json.dumps(value)
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def _is_int(value) -> bool:
+    """An integer that is not a bool (JSON's ``true`` is no layer size or count)."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _converted(value, hint):
+    """``value`` as the field type ``hint`` holds it, or ``None`` when it does not fit.
+
+    Ints are numbers too (``"lr": 1``), and JSON writes tuples as lists; the tuple field
+    (``hidden``) holds integers.
+    """
+    if hint is float:
+        if _is_int(value) or isinstance(value, float):
+            try:
+                f = float(value)
+            except OverflowError:
+                return None
+            return f if math.isfinite(f) else None
+        return None
+    if hint is int:
+        return value if _is_int(value) else None
+    if hint is tuple:
+        ok = isinstance(value, list | tuple) and all(_is_int(x) for x in value)
+        return tuple(value) if ok else None
+    if hint is dict:
+        return value if isinstance(value, dict) and all(isinstance(k, str) for k in value) \
+            else None
+    return value if isinstance(value, hint) else None
+
+
+def _from_json(name: str, value, hint):
+    """The config.json value of field ``name``, checked against its type ``hint``.
+
+    Raises :class:`ConfigError` naming ``config.json: NAME`` and the expected type.
+    """
+    options = typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
+    if value is None and type(None) in options:
+        return None
+    for option in options:
+        if option is not type(None):
+            got = _converted(value, option)
+            if got is not None:
+                return got
+    expected = " or ".join("null" if o is type(None) else _EXPECTED.get(o, o.__name__)
+                           for o in options)
+    raise ConfigError(f"config.json: {name}", f"expected {expected}, got {_json_text(value)}")
 
 
 def _parse_value(text: str, current):
@@ -259,10 +338,54 @@ def apply_overrides(cfg: TrainConfig, items: list[str]) -> TrainConfig:
     return dataclasses.replace(cfg, env_kwargs=env_kwargs, **updates)
 
 
+def _non_finite(value):
+    """The first number in ``value`` (a number or nested lists/tuples of them) that is
+    nan or infinite, else ``None``; bools and other types are no numbers here."""
+    if isinstance(value, list | tuple):
+        for v in value:
+            bad = _non_finite(v)
+            if bad is not None:
+                return bad
+        return None
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        try:
+            return None if math.isfinite(value) else value
+        except OverflowError:  # an int too large for a float
+            return value
+    return None
+
+
+def _check_finite(cfg: TrainConfig) -> None:
+    """Refuse nan and inf in every float field and every ``env.NAME`` value: they pass
+    range checks such as ``x > 0`` unnoticed and would poison training silently."""
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError(f"--set {f.name}", f"must be a finite number, got {v}")
+    for name, value in cfg.env_kwargs.items():
+        bad = _non_finite(value)
+        if bad is not None:
+            what = "a finite number" if bad is value else "finite numbers only"
+            raise ConfigError(f"--set env.{name}", f"must be {what}, got {bad}")
+
+
+def _check_attention(cfg: TrainConfig) -> None:
+    """The attention network's sizes, each reported under its own option."""
+    if cfg.embed < 1:
+        raise ConfigError("--set embed", f"must be >= 1, got {cfg.embed}")
+    if cfg.heads < 1:
+        raise ConfigError("--set heads", f"must be >= 1, got {cfg.heads}")
+    if cfg.embed % cfg.heads:
+        raise ConfigError("--set heads", f"must divide embed = {cfg.embed}, got {cfg.heads}")
+    if cfg.attn_blocks < 0:
+        raise ConfigError("--set attn_blocks", f"must be >= 0, got {cfg.attn_blocks}")
+
+
 def validate(cfg: TrainConfig) -> None:
     """Raise :class:`ConfigError` naming the first bad option."""
     from zacl.curriculum.scores import SCORE_NORMS, SCORE_TEAMS, SCORES
 
+    _check_finite(cfg)
     if cfg.algo not in ALGOS:
         raise ConfigError("--algo", f"unknown algo {cfg.algo!r} (choose from {', '.join(ALGOS)})")
     positive = ["num_envs", "epochs", "minibatches", "iters_per_call", "checkpoint_every",
@@ -271,12 +394,16 @@ def validate(cfg: TrainConfig) -> None:
     for name in positive:
         if getattr(cfg, name) < 1:
             raise ConfigError(f"--set {name}", f"must be >= 1, got {getattr(cfg, name)}")
+    if not cfg.checkpoint_minutes > 0:
+        raise ConfigError("--set checkpoint_minutes", f"must be > 0, got {cfg.checkpoint_minutes}")
     if cfg.rollout_len < 0:
-        raise ConfigError("--set rollout_len", "must be >= 0 (0 = env horizon)")
+        raise ConfigError("--set rollout_len", f"must be >= 0 (0 = env horizon), got "
+                          f"{cfg.rollout_len}")
     if cfg.phase_eval_episodes < 0:
-        raise ConfigError("--set phase_eval_episodes", "must be >= 0 (0 = off)")
+        raise ConfigError("--set phase_eval_episodes", f"must be >= 0 (0 = off), got "
+                          f"{cfg.phase_eval_episodes}")
     if cfg.ensemble < 0:
-        raise ConfigError("--set ensemble", "must be >= 1 (0 = by algo)")
+        raise ConfigError("--set ensemble", f"must be >= 0 (0 = by algo), got {cfg.ensemble}")
     if not 0.0 <= cfg.p_exp <= 1.0:
         raise ConfigError("--set p_exp", f"must lie in [0, 1], got {cfg.p_exp}")
     if cfg.capacity < 1:
@@ -285,8 +412,9 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("--set delta", f"must be >= 0, got {cfg.delta}")
     if cfg.lr <= 0:
         raise ConfigError("--set lr", f"must be > 0, got {cfg.lr}")
-    if not 0 <= cfg.gamma <= 1 or not 0 <= cfg.gae_lambda <= 1:
-        raise ConfigError("--set gamma", "gamma and gae_lambda must lie in [0, 1]")
+    for name in ("gamma", "gae_lambda"):
+        if not 0 <= getattr(cfg, name) <= 1:
+            raise ConfigError(f"--set {name}", f"must lie in [0, 1], got {getattr(cfg, name)}")
     if cfg.score not in SCORES:
         raise ConfigError("--set score", f"must be one of {', '.join(SCORES)}")
     if cfg.score_norm not in SCORE_NORMS:
@@ -303,10 +431,6 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("--set rescore", "must be latest, running_average or stale")
     if not cfg.hidden or any(h < 1 for h in cfg.hidden):
         raise ConfigError("--set hidden", "needs one or more positive layer sizes, e.g. 64,64")
-    for f in dataclasses.fields(cfg):
-        v = getattr(cfg, f.name)
-        if isinstance(v, float) and not math.isfinite(v):
-            raise ConfigError(f"--set {f.name}", f"must be a finite number, got {v}")
     for name in ("max_grad_norm", "clip_eps", "value_clip_eps", "huber_delta", "adam_eps",
                  "score_floor"):
         if getattr(cfg, name) <= 0:
@@ -315,9 +439,7 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("--set prior_states", f"must be >= 0, got {cfg.prior_states}")
     if cfg.network not in ("mlp", "attention"):
         raise ConfigError("--set network", f"must be mlp or attention, got {cfg.network!r}")
-    if cfg.embed < 1 or cfg.heads < 1 or cfg.embed % cfg.heads or cfg.attn_blocks < 0:
-        raise ConfigError("--set heads", f"need embed >= 1 divisible by heads >= 1 and "
-                          f"attn_blocks >= 0 (got {cfg.embed}, {cfg.heads}, {cfg.attn_blocks})")
+    _check_attention(cfg)
     if cfg.pool_kind not in ("ring", "reservoir"):
         raise ConfigError("--set pool_kind", f"must be ring or reservoir, got {cfg.pool_kind!r}")
     if not 0.0 <= cfg.pfsp_uniform <= 1.0:

@@ -5,14 +5,21 @@ A run directory holds:
 - ``config.json``: the fully resolved configuration, seeds and step budget;
 - ``metrics.jsonl``: one JSON object per log point (one per jitted call);
 - ``checkpoint.npz``: the whole vmapped training state (plain arrays, no pickle), written
-  atomically every ``checkpoint_every`` iterations, at the end and on Ctrl-C;
-- ``summary.json``: written at the end (env steps, wall time, throughput, evaluation);
+  atomically every ``checkpoint_every`` iterations, at least every ``checkpoint_minutes``
+  of training, at the end and on a signal; its meta holds the iteration, a fingerprint of
+  the config (:mod:`zacl.rundir`) and the metrics of a log interval it cuts;
+- ``summary.json``: written atomically at the end (env steps, wall time, throughput,
+  evaluation);
+- ``.lock``: the run's exclusive lock (see :class:`zacl.rundir.RunLock`);
 - ``tb/``: TensorBoard events when ``tensorboardX`` is installed;
 - ``wandb/``: the Weights & Biases run's local files with ``wandb_project`` (``--wandb``),
   unless ``WANDB_DIR`` says where.
 
 Resuming continues exactly: the iteration is a pure function of the checkpointed state, so
-N steps and then a resume to 2N gives the same parameters as 2N in one go.
+N steps and then a resume to 2N gives the same parameters as 2N in one go, and the same log
+records (log points are at multiples of ``iters_per_call``, whatever cut the calls short).
+Failures are exceptions with one-line messages: :class:`RunDirError`, :class:`ConfigError`,
+:class:`NonFiniteError` (exit status 3 in the CLI), :class:`Interrupted` (130 / 143).
 """
 
 from __future__ import annotations
@@ -34,13 +41,26 @@ from zacl import __version__, checkpoint
 from zacl.config import ConfigError, TrainConfig, validate
 from zacl.envs import make
 from zacl.learner.mappo import Trainer
+from zacl.rundir import (
+    LOCK_FILE,
+    RunDirError,
+    RunLock,
+    available_memory,
+    clean_temp_files,
+    fingerprint,
+    fingerprint_diff,
+    gib,
+    holder,
+    is_locked,
+    json_record,
+    write_atomic,
+)
+
+__all__ = ["Run", "RunDirError", "NonFiniteError", "train", "load_run", "load_state",
+           "check_new_run_dir", "evaluate_run", "format_summary"]
 
 CONFIG_FILE, METRICS_FILE, CKPT_FILE, SUMMARY_FILE = (
     "config.json", "metrics.jsonl", "checkpoint.npz", "summary.json")
-
-
-class RunDirError(ValueError):
-    """The output directory cannot be used (holds another run, or is not a zacl run)."""
 
 
 @dataclasses.dataclass
@@ -91,31 +111,62 @@ class Run:
             ts = self.init_hook(ts)
         return self._place(ts)
 
+    def state_shapes(self):
+        """The shapes (and shardings) of :meth:`init_state`'s result, computed without
+        initialising anything (one seed traced, the seed axis prepended)."""
+        one = jax.eval_shape(self.trainer.init, jax.random.PRNGKey(0))
+        sharding = self._sharding()
+        return jax.tree.map(lambda x: jax.ShapeDtypeStruct((self.seeds, *x.shape), x.dtype,
+                                                           sharding=sharding), one)
+
+    def _sharding(self):
+        return None if self.mesh is None else NamedSharding(self.mesh, PartitionSpec("seeds"))
+
     def _place(self, ts):
         if self.mesh is None:
             return ts
-        return jax.device_put(ts, NamedSharding(self.mesh, PartitionSpec("seeds")))
+        return jax.device_put(ts, self._sharding())
 
-    def chunk_fn(self, example=None):
-        """One jitted ``f(state, n) -> (state, metrics)`` running ``n <= iters_per_call``
-        iterations for every seed. The loop has a fixed length with the iterations past ``n``
-        skipped by ``lax.cond``, so a run compiles once whatever its step budget; metrics
-        come back as (seeds, iters_per_call) arrays of which the first ``n`` columns count.
+    def chunk_fn(self, example=None, should_stop=None):
+        """One jitted ``f(state, n) -> (state, metrics, done)`` running up to
+        ``n <= iters_per_call`` iterations for every seed. The loop has a fixed length with
+        the iterations past ``n`` skipped by ``lax.cond``, so a run compiles once whatever its
+        step budget; metrics come back as (seeds, iters_per_call) arrays of which the first
+        ``done`` columns count.
+
+        The loop also stops early, at an iteration boundary, after the first iteration in
+        which a metric or a parameter of any seed is not finite (metric ``nonfinite``), and,
+        given ``should_stop`` (a host function returning a bool, asked once per iteration
+        through ``io_callback``), when it says so: a signal or a due checkpoint then waits
+        for one iteration, not for the whole call. Skipped iterations leave the state as it
+        is, so ``done`` iterations here equal ``done`` iterations of any other call.
         """
         k = self.cfg.iters_per_call
-        step = jax.vmap(self.trainer.iterate)
-        example = self.init_state() if example is None else example  # only its shapes
+        step = jax.vmap(_checked(self.trainer.iterate))
+        example = self.state_shapes() if example is None else example  # only its shapes
         metric_shapes = jax.eval_shape(step, example)[1]
 
-        def body(ts, i, n):
-            def skip(ts):
-                return ts, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), metric_shapes)
+        def skip(ts):
+            return ts, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), metric_shapes)
 
-            return jax.lax.cond(i < n, step, skip, ts)
+        def body(carry, i, n):
+            ts, done, bad = carry
+            go = (i < n) & ~bad
+            if should_stop is not None:
+                from jax.experimental import io_callback
+
+                # the first iteration always runs, so every call makes progress
+                go = go & ((i == 0) | ~io_callback(should_stop,
+                                                   jax.ShapeDtypeStruct((), jnp.bool_)))
+            ts, metrics = jax.lax.cond(go, step, skip, ts)
+            bad = bad | jnp.any(metrics["nonfinite"] > 0)
+            return (ts, done + go.astype(jnp.int32), bad), metrics
 
         def chunk(ts, n):
-            ts, metrics = jax.lax.scan(lambda c, i: body(c, i, n), ts, jnp.arange(k))
-            return ts, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)
+            carry = (ts, jnp.int32(0), jnp.bool_(False))
+            (ts, done, _), metrics = jax.lax.scan(lambda c, i: body(c, i, n), carry,
+                                                  jnp.arange(k))
+            return ts, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics), done
 
         return jax.jit(chunk)
 
@@ -129,6 +180,20 @@ class Run:
                 "steps_per_iteration": self.trainer.steps_per_iteration,
                 "frozen": list(self.frozen) if self.frozen is not None else None,
                 "env_params": env_params(self.env)}
+
+
+def _checked(iterate):
+    """``iterate`` with one more metric, ``nonfinite``: 1.0 when any float metric or any
+    actor or critic parameter came out NaN or infinite (one reduction per iteration, on
+    the device: no host sync)."""
+    def step(ts):
+        ts, metrics = iterate(ts)
+        leaves = [x for x in jax.tree.leaves((metrics, ts.actor_params, ts.critic_params))
+                  if jnp.issubdtype(x.dtype, jnp.floating)]
+        ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+        return ts, {**metrics, "nonfinite": (~ok).astype(jnp.float32)}
+
+    return step
 
 
 def env_params(env) -> dict | None:
@@ -148,8 +213,11 @@ def check_new_run_dir(out: str, resume_hint: bool = False) -> None:
         return
     if not os.path.isdir(out):
         raise RunDirError(f"--out: {out} exists and is not a directory; pick another directory")
-    if not os.listdir(out):
-        return
+    if is_locked(out):
+        raise RunDirError(f"--out: {out} is in use by another zacl run (PID "
+                          f"{holder(out)}); wait for it to finish or pick another directory")
+    if not [n for n in os.listdir(out) if n != LOCK_FILE]:
+        return  # empty, or left by a run killed before it wrote anything
     if os.path.isfile(os.path.join(out, CONFIG_FILE)):
         hint = (f"use --resume {out} to continue it, or pick another directory" if resume_hint
                 else "pick another directory")
@@ -159,23 +227,45 @@ def check_new_run_dir(out: str, resume_hint: bool = False) -> None:
 
 
 def load_run(out: str, total_steps: int | None = None) -> Run:
-    """Rebuild a :class:`Run` from ``out/config.json`` (for resume and evaluation)."""
+    """Rebuild a :class:`Run` from ``out/config.json`` (for resume and evaluation).
+
+    Every way this can fail (no or unreadable config.json, a config edited to a bad value,
+    env parameters this version cannot rebuild) raises :class:`RunDirError` or
+    :class:`ConfigError` with a one-line message."""
     cpath = os.path.join(out, CONFIG_FILE)
-    if not os.path.isfile(cpath) or not os.path.isfile(os.path.join(out, CKPT_FILE)):
-        raise RunDirError(f"--resume: {out} is not a zacl run directory (no {CONFIG_FILE} "
-                          f"and {CKPT_FILE})")
-    with open(cpath) as f:
-        rec = json.load(f)
-    cfg = TrainConfig.from_dict(rec["config"])
+    if not os.path.isfile(cpath):
+        raise RunDirError(f"--resume: {out} is not a zacl run directory (no {CONFIG_FILE})")
+    try:
+        with open(cpath) as f:
+            rec = json.load(f)
+        cfg = TrainConfig.from_dict(rec["config"])
+        seeds, steps = rec["seeds"], total_steps or rec["total_steps"]
+        frozen = tuple(rec["frozen"]) if rec.get("frozen") else None
+    except ConfigError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise RunDirError(f"--resume: {cpath} is not a valid zacl config ({type(e).__name__}: "
+                          f"{e})") from None
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
+        raise RunDirError(f"--resume: {cpath}: seeds must be a whole number >= 1, got {seeds!r}")
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise RunDirError(f"--resume: {cpath}: total_steps must be a whole number >= 1, got "
+                          f"{steps!r}")
+    validate(cfg)
     env_kwargs = dict(cfg.env_kwargs)
     saved = rec.get("env_params")
-    if saved is None:
-        # A run made before env parameters were recorded (v0.1): rebuild its env with the
-        # defaults of that time where they have changed since.
-        old = getattr(make(cfg.env, **env_kwargs), "legacy_kwargs", dict)()
-        env_kwargs = {**old, **env_kwargs}
-    cfg = dataclasses.replace(cfg, env_kwargs=env_kwargs)
-    now = env_params(make(cfg.env, **env_kwargs))
+    try:
+        if saved is None:
+            # A run made before env parameters were recorded (v0.1): rebuild its env with the
+            # defaults of that time where they have changed since.
+            old = getattr(make(cfg.env, **env_kwargs), "legacy_kwargs", dict)()
+            env_kwargs = {**old, **env_kwargs}
+        cfg = dataclasses.replace(cfg, env_kwargs=env_kwargs)
+        now = env_params(make(cfg.env, **env_kwargs))
+    except (TypeError, ValueError, KeyError) as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise RunDirError(f"--resume: {cpath}: cannot build its env ({e})") from None
     if saved is not None and now is not None:
         # A parameter added since the run was made is taken at its default (new parameters
         # default to the old behaviour, or their env's legacy_kwargs says otherwise).
@@ -183,21 +273,40 @@ def load_run(out: str, total_steps: int | None = None) -> Run:
         if diff:
             what = ", ".join(f"{k}: run {saved.get(k)!r}, now {now.get(k)!r}" for k in diff)
             raise RunDirError(f"RUN_DIR: {out} was made with other {cfg.env} parameters "
-                              f"({what}); this zacl version cannot rebuild its env")
-    frozen = tuple(rec["frozen"]) if rec.get("frozen") else None
-    return Run(cfg, rec["seeds"], total_steps or rec["total_steps"], out, frozen=frozen)
+                              f"({what}); its config.json was edited, or this zacl version cannot "
+                              "rebuild its env")
+    try:
+        return Run(cfg, seeds, steps, out, frozen=frozen)
+    except (TypeError, ValueError) as e:
+        if isinstance(e, ConfigError | RunDirError):
+            raise
+        raise RunDirError(f"--resume: {cpath}: cannot build the run ({e})") from None
+
+
+def read_checkpoint(run: Run):
+    """The checkpointed (vmapped) state of ``run`` and its meta, checked against the run's
+    config. Raises :class:`RunDirError` (one line) for a missing, damaged or foreign file,
+    and for a checkpoint whose fingerprint names another config."""
+    path = run.path(CKPT_FILE)
+    try:
+        # Buffers of runs made before v0.2 have no insertion iterations (their age reads 0).
+        ts, meta = checkpoint.load(path, run.state_shapes(), optional=(".born",))
+    except checkpoint.CheckpointError as e:  # names the file
+        raise RunDirError(f"RUN_DIR: {e}") from None
+    stored = meta.get("fingerprint")
+    if stored is not None:  # checkpoints of zacl < 0.3 have none
+        diff = fingerprint_diff(stored, fingerprint(run.config_record()))
+        if diff:
+            raise RunDirError(f"RUN_DIR: {path} was trained with another config than "
+                              f"{run.path(CONFIG_FILE)} says (differs in {', '.join(diff)}); "
+                              "restore the config or start a new run")
+    return ts, meta
 
 
 def load_state(run: Run):
     """The checkpointed (vmapped) training state of ``run`` and its meta dict."""
-    try:
-        # Buffers of runs made before v0.2 have no insertion iterations (their age reads 0).
-        ts, meta = checkpoint.load(run.path(CKPT_FILE), jax.eval_shape(run.init_state),
-                                   optional=(".born",))
-    except (OSError, ValueError, KeyError) as e:
-        raise RunDirError(f"RUN_DIR: cannot read {run.path(CKPT_FILE)} ({e}); was it written "
-                          "by another zacl version?") from None
-    return jax.tree.map(jnp.asarray, ts), meta
+    ts, meta = read_checkpoint(run)
+    return run._place(jax.tree.map(jnp.asarray, ts)), meta
 
 
 def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
@@ -330,32 +439,64 @@ def _truncate_metrics(path: str, iteration: int) -> None:
             try:
                 if json.loads(ln)["iteration"] <= iteration:
                     keep.append(ln)
-            except (ValueError, KeyError):  # a line cut short by a hard kill
+            except (ValueError, KeyError, TypeError):  # a line cut short by a hard kill
                 continue
-    _write_atomic(path, "".join(keep))
+    write_atomic(path, "".join(keep))
 
 
-def _write_atomic(path: str, text: str) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (``signum``: SIGINT or SIGTERM). ``checkpointed``:
+    the checkpoint holds all work done (a first signal); False after a second signal, which
+    stops at once with the work since the last checkpoint lost."""
+
+    def __init__(self, signum: int, checkpointed: bool = True):
+        super().__init__(signum)
+        self.signum, self.checkpointed = signum, checkpointed
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum  # 130 for SIGINT, 143 for SIGTERM
 
 
-class _StopFlag:
-    """SIGINT/SIGTERM set a flag; the loop checkpoints after the running call and stops.
+class NonFiniteError(RuntimeError):
+    """Training produced a NaN or an infinity; the checkpoint holds the last good state."""
 
-    The jitted call cannot be interrupted anyway, so finishing it loses nothing. A second
-    SIGINT gets Python's default behaviour (KeyboardInterrupt at once).
+    exit_code = 3
+
+
+class _Signals:
+    """SIGINT and SIGTERM for the whole of :func:`train` (training, evaluation, summary).
+
+    The first sets ``signum``: the running jitted call stops at its next iteration boundary,
+    the loop writes the checkpoint and raises :class:`Interrupted`. A second raises
+    :class:`Interrupted` at once (``checkpointed=False``). Outside the main thread (where
+    Python cannot take signals) nothing is installed.
     """
 
-    def __init__(self):
+    #: set by the ``zacl`` command: a second signal then leaves the process through
+    #: ``os._exit`` (an exception raised from a handler can land in any ``__del__`` or
+    #: ``finally`` and be swallowed there); in a Python session it raises instead
+    exit_at_once = False
+
+    def __init__(self, out: str = ""):
         self.signum = None
+        self.out = out
         self._old = {}
 
     def _handle(self, signum, frame):
+        import sys
+
+        if self.signum is not None:
+            if self.exit_at_once:
+                sys.stderr.write(f"\nstopped at once; the last checkpoint in {self.out} is kept "
+                                 f"(continue with: zacl train --resume {self.out})\n")
+                sys.stderr.flush()
+                os._exit(128 + signum)
+            raise Interrupted(signum, checkpointed=False)
         self.signum = signum
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        sys.stderr.write(f"\n{signal.Signals(signum).name}: stopping at the next iteration and "
+                         "writing a checkpoint (signal again to stop at once, losing the work "
+                         "since the last checkpoint)\n")
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -369,34 +510,159 @@ class _StopFlag:
         return False
 
 
+def _wait(x) -> None:
+    """Wait for ``x`` (a jax array) polling, so Python runs signal handlers meanwhile."""
+    while not x.is_ready():
+        time.sleep(0.02)
+
+
+def _compile(lowered, signals: _Signals):
+    """``lowered.compile()`` in a worker thread, so a signal is answered at once: compiling
+    is not work a checkpoint could keep, so a signal then raises :class:`Interrupted`."""
+    box: dict = {}
+
+    def work():
+        try:
+            box["compiled"] = lowered.compile()
+        except BaseException as e:  # noqa: BLE001 - passed on to the caller below
+            box["error"] = e
+
+    worker = threading.Thread(target=work, daemon=True, name="zacl-compile")
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.1)
+        if signals.signum is not None:
+            raise Interrupted(signals.signum)
+    if "error" in box:
+        raise box["error"]
+    return box["compiled"]
+
+
+def _state_bytes(tree) -> int:
+    return sum(int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
+
+
+def _check_memory(run: Run, need: int, what: str) -> None:
+    """Refuse (one line) a run whose estimated memory ``need`` exceeds what is available."""
+    avail = available_memory()
+    if avail is None or jax.default_backend() != "cpu" or need <= avail:
+        return
+    c = run.cfg
+    raise ConfigError("--seeds", f"this run needs about {gib(need)} of memory ({what}; "
+                      f"{run.seeds} seed(s) x {c.num_envs} envs x buffer capacity "
+                      f"{c.capacity if c.curriculum else 0}), but {gib(avail)} is available; "
+                      "use fewer seeds or envs")
+
+
+def _pack_pending(pending) -> dict | None:
+    """The metrics of iterations past the last log point, as JSON for a checkpoint's meta
+    (float32 values are exact in JSON's doubles), so a resumed run logs the same records."""
+    if pending is None:
+        return None
+    metrics, dt = pending
+    return {"dt": dt, "metrics": {k: {"dtype": v.dtype.str, "shape": list(v.shape),
+                                      "data": v.ravel().tolist()} for k, v in metrics.items()}}
+
+
+def _unpack_pending(packed):
+    if not packed:
+        return None
+    metrics = {k: np.array(v["data"], dtype=np.dtype(v["dtype"])).reshape(v["shape"])
+               for k, v in packed["metrics"].items()}
+    return metrics, float(packed["dt"])
+
+
+def _merge(pending, metrics: dict, dt: float):
+    if pending is None:
+        return metrics, dt
+    old, old_dt = pending
+    return {k: np.concatenate([old[k], metrics[k]], axis=1) for k in metrics}, old_dt + dt
+
+
+def _nonfinite_name(metrics: dict, col: int) -> str:
+    """What went non-finite first in iteration column ``col``: a metric (and its seed), or
+    the parameters."""
+    for k in sorted(metrics, key=lambda k: "loss" not in k):  # losses first
+        v = metrics[k]
+        bad = ~np.isfinite(np.asarray(v[:, col], np.float64))
+        if bad.any():
+            return f"{k} = {v[int(np.argmax(bad)), col]} (seed {int(np.argmax(bad))})"
+    return "a network parameter"
+
+
 def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool = True,
           log=print, wandb_project: str | None = None) -> dict:
     """Run (or resume) training to ``run.total_steps``; returns the summary dict.
 
+    The run holds ``run.out``'s lock throughout (:class:`zacl.rundir.RunLock`). Raises
+    :class:`RunDirError` (the directory cannot be used or its checkpoint read),
+    :class:`ConfigError` (bad config, or too little memory), :class:`NonFiniteError`
+    (training diverged; the last good state is checkpointed) and :class:`Interrupted`
+    (SIGINT/SIGTERM; checkpointed). With ``resume``, a directory holding only config.json
+    starts from iteration 0, and a finished run whose summary is missing gets its
+    evaluation and summary.
+
     ``wandb_project``: also log every scalar to a Weights & Biases run in that project
     (needs ``pip install '.[wandb]'``; raises :class:`LoggerError` if it cannot start)."""
     validate(run.cfg)
-    os.makedirs(run.out, exist_ok=True)
-    template = run.init_state()
-    done_iters, wall_before = 0, 0.0
-    if resume:
-        ts, meta = checkpoint.load(run.path(CKPT_FILE), template, optional=(".born",))
-        ts = run._place(jax.tree.map(jnp.asarray, ts))
+    signals = _Signals(run.out)
+    with signals, RunLock(run.out):
+        return _train(run, resume, progress, evaluate, log, wandb_project, signals)
+
+
+def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_project,
+           signals: _Signals) -> dict:
+    clean_temp_files(run.out)
+    has_ckpt = os.path.isfile(run.path(CKPT_FILE))
+    if not resume and (has_ckpt or os.path.isfile(run.path(CONFIG_FILE))):
+        raise RunDirError(f"--out: {run.out} already holds a zacl run (started by another "
+                          "process meanwhile?); pick another directory")
+    spi = run.trainer.steps_per_iteration
+    record = run.config_record()
+    shapes = run.state_shapes()
+    state = _state_bytes(shapes)
+    _check_memory(run, 3 * state, "training state, its update and its checkpoint copy")
+    done_iters, wall_before, pending = 0, 0.0, None
+    if resume and has_ckpt:
+        ts, meta = load_state(run)
         done_iters, wall_before = int(meta["iteration"]), float(meta["wall_s"])
+        pending = _unpack_pending(meta.get("pending"))
+        if done_iters > 0 and not os.path.isfile(run.path(METRICS_FILE)):
+            log(f"warning: {run.path(METRICS_FILE)} is missing; its records of iterations 1-"
+                f"{done_iters} are lost and the log restarts at iteration {done_iters + 1}")
         _truncate_metrics(run.path(METRICS_FILE), done_iters)
     else:
-        ts = template
-    spi = run.trainer.steps_per_iteration
+        if resume and run.frozen is not None and run.init_hook is None:
+            raise RunDirError(f"--resume: {run.out} is a best response that stopped before its "
+                              "first checkpoint; run its zacl exploit (or compare) again")
+        if resume:
+            log(f"{run.out} has no checkpoint yet: starting from iteration 0")
+        ts = run.init_state()
     start = time.perf_counter()  # wall time includes compilation
     it, last_ckpt, steady_steps, steady_time = done_iters, done_iters, 0, 0.0
+    last_save_t = time.monotonic()
 
     def extra():  # samples outside rollouts (PSRO's payoff estimation), equal over seeds
         return int(np.max(np.asarray(ts.extra_steps)))
 
     def save():
-        checkpoint.save(run.path(CKPT_FILE), ts, {
-            "iteration": it, "env_steps": it * spi + extra(),
-            "wall_s": wall_before + time.perf_counter() - start})
+        nonlocal last_ckpt, last_save_t
+        meta = {"iteration": it, "env_steps": it * spi + extra(),
+                "wall_s": wall_before + time.perf_counter() - start,
+                "fingerprint": fingerprint(record), "pending": _pack_pending(pending)}
+        try:
+            checkpoint.save(run.path(CKPT_FILE), ts, meta)
+        except OSError as e:
+            raise RunDirError(f"cannot write {run.path(CKPT_FILE)} ({e.strerror or e}); the "
+                              "previous checkpoint is kept") from None
+        last_ckpt, last_save_t = it, time.monotonic()
+
+    try:
+        write_atomic(run.path(CONFIG_FILE), json.dumps(record, indent=2))
+    except OSError as e:
+        raise RunDirError(f"--out: cannot write to {run.out} ({e.strerror or e})") from None
+    if not (resume and has_ckpt):
+        save()  # iteration 0: the directory is a resumable run from the start
 
     from zacl.evaluation.phases import detector_for
 
@@ -406,79 +672,111 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
         from zacl.evaluation.play import make_episode_stats
 
         phase_eval = make_episode_stats(run.trainer, run.cfg.phase_eval_episodes)
-    if phases is not None and resume:  # rebuild the detector from the kept log
-        with open(run.path(METRICS_FILE)) as f:
+    if phases is not None and resume and os.path.isfile(run.path(METRICS_FILE)):
+        with open(run.path(METRICS_FILE)) as f:  # rebuild the detector from the kept log
             for line in f:
                 if line.strip():
                     phases.update(_phase_input(json.loads(line), phase_eval is not None))
-    _write_atomic(run.path(CONFIG_FILE), json.dumps(run.config_record(), indent=2))
-    if not resume:
-        save()  # iteration 0: the directory is a resumable run from the start
-    stop = _StopFlag()
-    with stop:
-        writer = _writer(run.out, wandb_project, run.config_record())  # before compiling
-        if progress:
-            slow = run.cfg.network == "attention"
-            log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; first call, "
-                f"this can take {'several minutes' if slow else 'a minute'})")
-        chunk = run.chunk_fn(ts).lower(ts, jnp.int32(1)).compile()
-        estimator = None
-        if run.generations:
-            from zacl.zerosum import psro
+    compile_s = 0.0
+    if it < run.total_iters:
+        due = [math.inf]  # time.monotonic() at which the running call should stop
 
-            estimator = psro.PayoffEstimator(run.trainer)
-        compile_s = time.perf_counter() - start
-        bar = _progress(run.total_iters * spi, done_iters * spi, progress)
+        def should_stop():
+            return np.bool_(signals.signum is not None or time.monotonic() >= due[0])
+
+        # a host callback per iteration costs ~30 us on the CPU; with several devices the
+        # call runs whole (the callback would have to run per device)
+        chunk_fn = run.chunk_fn(shapes, should_stop if run.mesh is None else None)
+        writer = _writer(run.out, wandb_project, record)
         try:
-            with open(run.path(METRICS_FILE), "a") as mf:
-                while it < run.total_iters and stop.signum is None:
-                    k = min(run.cfg.iters_per_call, run.total_iters - it)
-                    ahead = [g for g in run.generations if g > it]
-                    if ahead:  # a PSRO generation ends exactly at a call's end
-                        k = min(k, ahead[0] - it)
+            if progress:
+                slow = run.cfg.network == "attention"
+                log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; first "
+                    f"call, this can take {'several minutes' if slow else 'a minute'})")
+            chunk = _compile(chunk_fn.lower(shapes, jnp.int32(1)), signals)
+            mem = chunk.memory_analysis()
+            if mem is not None:  # the state is allocated; the update and a host copy are not
+                _check_memory(run, mem.output_size_in_bytes + mem.temp_size_in_bytes + state,
+                              "the compiled update's buffers and a checkpoint copy")
+            estimator = None
+            if run.generations:
+                from zacl.zerosum import psro
+
+                estimator = psro.PayoffEstimator(run.trainer)
+            compile_s = time.perf_counter() - start
+            every_s = run.cfg.checkpoint_minutes * 60
+            bar = _progress(run.total_iters * spi, done_iters * spi, progress)
+            with bar, open(run.path(METRICS_FILE), "a") as mf:
+                while it < run.total_iters and signals.signum is None:
+                    ipc = run.cfg.iters_per_call
+                    end = min((it // ipc + 1) * ipc, run.total_iters,
+                              *[g for g in run.generations if g > it])  # a log point
+                    due[0] = last_save_t + every_s
                     t0 = time.perf_counter()
-                    new_ts, metrics = chunk(ts, jnp.int32(k))
-                    jax.block_until_ready(new_ts)
-                    metrics = {name: np.asarray(v)[:, :k] for name, v in metrics.items()}
+                    new_ts, metrics, done = chunk(ts, jnp.int32(end - it))
+                    _wait(done)
+                    done = int(done)
+                    metrics = {name: np.asarray(v)[:, :done] for name, v in metrics.items()}
                     dt = time.perf_counter() - t0
-                    ts, it = new_ts, it + k
-                    steady_steps += k * spi * run.seeds
+                    bad = metrics.pop("nonfinite").any(axis=0)
+                    if bad.any():
+                        col = int(np.argmax(bad))
+                        what = _nonfinite_name(metrics, col)
+                        nm, ndt = _merge(pending, metrics, dt)
+                        rec = _log_record(run, it + done, nm, wall_before + time.perf_counter()
+                                          - start, ndt, nm["episodes"].shape[1] * spi
+                                          * run.seeds, extra())
+                        rec["nonfinite"] = what
+                        mf.write(json_record(rec) + "\n")
+                        save()  # the state before this call: every iteration of it was finite
+                        raise NonFiniteError(
+                            f"training diverged at iteration {it + col + 1}: {what} is not "
+                            f"finite; the last good state (iteration {it}) is kept in "
+                            f"{run.path(CKPT_FILE)}; start a new run with a lower lr (or "
+                            "max_grad_norm)")
+                    ts, it = new_ts, it + done
+                    pending = _merge(pending, metrics, dt)
+                    steady_steps += done * spi * run.seeds
                     steady_time += dt
-                    if it in run.generations:
-                        gen = run.generations.index(it) + 1
-                        ts = psro.end_generation(estimator, ts, gen,
-                                                 jax.random.PRNGKey(run.cfg.seed * 7919 + gen))
-                    wall = wall_before + time.perf_counter() - start
-                    rec = _log_record(run, it, metrics, wall, dt, k * spi * run.seeds, extra())
-                    if phase_eval is not None:
-                        keys = jax.random.split(jax.random.fold_in(
-                            jax.random.PRNGKey(run.cfg.seed), 7_000_003 + it), run.seeds)
-                        ev = phase_eval(keys, ts.actor_params)
-                        rec.update({f"eval/{k}": float(np.mean(v)) for k, v in ev.items()})
-                    if phases is not None:
-                        rec.update(phases.update(_phase_input(rec, phase_eval is not None)))
-                    mf.write(json.dumps(rec) + "\n")
-                    mf.flush()
-                    if writer is not None:
-                        writer.log(rec)
-                    n0, n1 = run.env.team_names  # training-episode returns, not the eval's
-                    bar.set_postfix_str(
-                        f"sps={rec['sps']:.0f} train_ret {n0}={rec[f'{n0}_return']:.1f} "
-                        f"{n1}={rec[f'{n1}_return']:.1f} buf={rec['buffer_size']:.0f}",
-                        refresh=False)
-                    bar.update(k * spi)  # one redraw, with the new postfix
-                    if it - last_ckpt >= run.cfg.checkpoint_every:
-                        save()
-                        last_ckpt = it
+                    if it == end:  # a log point
+                        if it in run.generations:
+                            gen = run.generations.index(it) + 1
+                            ts = psro.end_generation(estimator, ts, gen, jax.random.PRNGKey(
+                                run.cfg.seed * 7919 + gen))
+                        m, mdt = pending
+                        pending = None
+                        wall = wall_before + time.perf_counter() - start
+                        rec = _log_record(run, it, m, wall, mdt,
+                                          m["episodes"].shape[1] * spi * run.seeds, extra())
+                        if phase_eval is not None:
+                            keys = jax.random.split(jax.random.fold_in(
+                                jax.random.PRNGKey(run.cfg.seed), 7_000_003 + it), run.seeds)
+                            ev = phase_eval(keys, ts.actor_params)
+                            rec.update({f"eval/{k}": float(np.mean(v)) for k, v in ev.items()})
+                        if phases is not None:
+                            rec.update(phases.update(_phase_input(rec, phase_eval is not None)))
+                        mf.write(json_record(rec) + "\n")
+                        mf.flush()
+                        if writer is not None:
+                            writer.log(rec)
+                        n0, n1 = run.env.team_names  # training-episode returns, not the eval's
+                        bar.set_postfix_str(
+                            f"sps={rec['sps']:.0f} train_ret {n0}={rec[f'{n0}_return']:.1f} "
+                            f"{n1}={rec[f'{n1}_return']:.1f} buf={rec['buffer_size']:.0f}",
+                            refresh=False)
+                        if it - last_ckpt >= run.cfg.checkpoint_every:
+                            save()
+                    bar.update(done * spi)  # one redraw per call, with the new postfix
+                    if time.monotonic() >= due[0] and it > last_ckpt:
+                        save()  # by wall time: a hard kill loses at most checkpoint_minutes
         finally:
-            bar.close()
             if writer is not None:
                 writer.close()
         save()
-    if stop.signum is not None:
-        log(f"interrupted: checkpoint at {it * spi} env steps written to {run.path(CKPT_FILE)}; "
-            f"continue with: zacl train --resume {run.out}")
-        raise KeyboardInterrupt
+    if signals.signum is not None:
+        log(f"interrupted: checkpoint at {it * spi:,} env steps written to "
+            f"{run.path(CKPT_FILE)}; continue with: zacl train --resume {run.out}")
+        raise Interrupted(signals.signum)
     wall = wall_before + time.perf_counter() - start
     summary = {
         "env": run.cfg.env, "algo": run.cfg.algo, "seeds": run.seeds,
@@ -488,14 +786,24 @@ def train(run: Run, resume: bool = False, progress: bool = True, evaluate: bool 
         "sps": round(steady_steps / steady_time, 1) if steady_time else None,
     }
     if evaluate:
-        summary["eval"] = evaluate_run(run, ts)
-    with open(run.path(SUMMARY_FILE), "w") as f:
-        json.dump(summary, f, indent=2)
+        summary["eval"] = evaluate_run(run, ts, stop=lambda: signals.signum is not None)
+        if signals.signum is not None:
+            log(f"interrupted during the final evaluation: training is finished and "
+                f"checkpointed; zacl train --resume {run.out} writes the evaluation and "
+                "summary")
+            raise Interrupted(signals.signum)
+    try:
+        write_atomic(run.path(SUMMARY_FILE), json.dumps(summary, indent=2))
+    except OSError as e:
+        raise RunDirError(f"cannot write {run.path(SUMMARY_FILE)} ({e.strerror or e}); "
+                          f"training is checkpointed: zacl train --resume {run.out} writes "
+                          "it") from None
     return summary
 
 
-def evaluate_run(run: Run, ts, episodes: int = 1000) -> dict:
-    """Versus-random evaluation of every seed's actors (team 0 returns)."""
+def evaluate_run(run: Run, ts, episodes: int = 1000, stop=None) -> dict:
+    """Versus-random evaluation of every seed's actors (team 0 returns). ``stop``: asked
+    after each seed; when it says True the evaluation ends early (a partial result)."""
     from zacl.evaluation.play import make_play, versus_random
 
     play = make_play(run.trainer, episodes)  # compiled once for all seeds
@@ -504,6 +812,8 @@ def evaluate_run(run: Run, ts, episodes: int = 1000) -> dict:
         params = jax.tree.map(lambda x, s=s: x[s], ts.actor_params)
         per_seed.append(versus_random(run.trainer, params, jax.random.PRNGKey(10_000 + s),
                                       episodes, play))
+        if stop is not None and stop():
+            return {}
     out = {}
     for name in per_seed[0]:
         vals = np.array([p[name]["team0_return_mean"] for p in per_seed])

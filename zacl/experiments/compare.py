@@ -145,56 +145,58 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
     from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
 
     plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team)
-    os.makedirs(out, exist_ok=True)
-    spec = {"env": env, "methods": list(methods), "steps": steps, "seeds": seeds,
-            "points": points, "br_mult": br_mult, "br_seeds": br_seeds, "team": team,
-            "overrides": list(overrides), "br_overrides": list(br_overrides)}
-    spec_path = os.path.join(out, "compare-spec.json")
-    if os.path.isfile(spec_path):
-        with open(spec_path) as f:
-            old = json.load(f)
-        if old != spec:
-            diff = sorted(k for k in spec if old.get(k) != spec[k])
-            raise ConfigError("--out", f"{out} holds a comparison with other options "
-                              f"({', '.join(diff)}); use the same options or another --out")
-    else:
-        with open(spec_path, "w") as f:
-            json.dump(spec, f, indent=2)
-    t0 = time.perf_counter()
-    # 1. Training, with a snapshot at every point.
-    for m in plan:
-        run_dir = os.path.join(out, m["name"], "train")
-        for p in m["points"]:
-            snap = os.path.join(out, m["name"], f"at-{p}")
-            if os.path.isfile(os.path.join(snap, "checkpoint.npz")):
-                continue
-            log(f"{m['name']}: training to {p:,} env steps x {seeds} seed(s)")
-            _train_to(m["cfg"], seeds, p, run_dir, progress, log)
-            _snapshot(run_dir, snap, p)
-    # 2. Best responses: the last point first (the headline figure), then along training.
-    order = [len(plan[0]["points"]) - 1] + list(range(len(plan[0]["points"]) - 1))
-    for r in range(br_seeds):
-        for k in order:
-            for m in plan:
-                p = m["points"][k]
+    from zacl.rundir import RunLock
+
+    with RunLock(out):  # one process on a comparison at a time
+        spec = {"env": env, "methods": list(methods), "steps": steps, "seeds": seeds,
+                "points": points, "br_mult": br_mult, "br_seeds": br_seeds, "team": team,
+                "overrides": list(overrides), "br_overrides": list(br_overrides)}
+        spec_path = os.path.join(out, "compare-spec.json")
+        if os.path.isfile(spec_path):
+            with open(spec_path) as f:
+                old = json.load(f)
+            if old != spec:
+                diff = sorted(k for k in spec if old.get(k) != spec[k])
+                raise ConfigError("--out", f"{out} holds a comparison with other options "
+                                  f"({', '.join(diff)}); use the same options or another --out")
+        else:
+            with open(spec_path, "w") as f:
+                json.dump(spec, f, indent=2)
+        t0 = time.perf_counter()
+        # 1. Training, with a snapshot at every point.
+        for m in plan:
+            run_dir = os.path.join(out, m["name"], "train")
+            for p in m["points"]:
                 snap = os.path.join(out, m["name"], f"at-{p}")
-                br_dir = os.path.join(snap, f"br-{r}")
-                if os.path.isfile(os.path.join(br_dir, EXPLOIT_FILE)):
+                if os.path.isfile(os.path.join(snap, "checkpoint.npz")):
                     continue
-                if os.path.isdir(br_dir) and not os.path.isfile(
-                        os.path.join(br_dir, "checkpoint.npz")):
-                    shutil.rmtree(br_dir)  # killed before its first checkpoint: start again
-                br_steps = int(round(br_mult * p))
-                log(f"{m['name']} at {p:,}: best response {r + 1}/{br_seeds} for "
-                    f"{br_steps:,} env steps")
-                seed = m["cfg"].seed + 100_000 + r * BR_SEED_STRIDE
-                exploit(snap, team, br_steps, br_dir, overrides=[f"seed={seed}",
-                                                                 *br_overrides],
-                        progress=progress, log=log, resume=True)
-        result = collect(out)  # a report after every round of best responses
-    result = collect(out)
-    result["wall_s"] = round(time.perf_counter() - t0, 1)
-    return result
+                log(f"{m['name']}: training to {p:,} env steps x {seeds} seed(s)")
+                _train_to(m["cfg"], seeds, p, run_dir, progress, log)
+                _snapshot(run_dir, snap, p)
+        # 2. Best responses: the last point first (the headline figure), then along training.
+        order = [len(plan[0]["points"]) - 1] + list(range(len(plan[0]["points"]) - 1))
+        for r in range(br_seeds):
+            for k in order:
+                for m in plan:
+                    p = m["points"][k]
+                    snap = os.path.join(out, m["name"], f"at-{p}")
+                    br_dir = os.path.join(snap, f"br-{r}")
+                    if os.path.isfile(os.path.join(br_dir, EXPLOIT_FILE)):
+                        continue
+                    if os.path.isdir(br_dir) and not os.path.isfile(
+                            os.path.join(br_dir, "checkpoint.npz")):
+                        shutil.rmtree(br_dir)  # killed before its first checkpoint: start again
+                    br_steps = int(round(br_mult * p))
+                    log(f"{m['name']} at {p:,}: best response {r + 1}/{br_seeds} for "
+                        f"{br_steps:,} env steps")
+                    seed = m["cfg"].seed + 100_000 + r * BR_SEED_STRIDE
+                    exploit(snap, team, br_steps, br_dir, overrides=[f"seed={seed}",
+                                                                     *br_overrides],
+                            progress=progress, log=log, resume=True)
+            result = collect(out)  # a report after every round of best responses
+        result = collect(out)
+        result["wall_s"] = round(time.perf_counter() - t0, 1)
+        return result
 
 
 def collect(out: str) -> dict:

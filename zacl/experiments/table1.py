@@ -110,43 +110,46 @@ def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 2, br_steps: int |
     br_steps = br_steps or steps
     chosen = [m for m in METHODS if methods is None or m[0] in methods]
     plans = _preflight(out, chosen, env, team, steps, seeds, br_steps, overrides)
-    os.makedirs(out, exist_ok=True)
-    rows = []
-    for key, label, algo, mult, paper, paper_std, run_dir, state, summary, run in plans:
-        t0 = time.perf_counter()
-        log(f"{label}: training {algo} for {steps * mult:,} env steps x {seeds} seed(s)")
-        if state == "kept":
-            log(f"  {run_dir}: already trained, kept")
-        else:
-            if state == "resume":
-                log(f"  {run_dir}: resuming from its checkpoint")
-            summary = train(run, resume=state == "resume", progress=progress, evaluate=False,
-                            log=log)
-        ex_dir = os.path.join(run_dir, "exploit")
-        ex_file = os.path.join(ex_dir, EXPLOIT_FILE)
-        if os.path.isfile(ex_file):
-            with open(ex_file) as f:
-                res = json.load(f)
-            log(f"  {ex_dir}: best response already measured, kept")
-        else:
-            if os.path.exists(ex_dir):  # an interrupted best response: start it again
-                shutil.rmtree(ex_dir)
-            log(f"{label}: best response to the frozen {team} for {br_steps:,} env steps")
-            res = exploit(run_dir, team, br_steps, ex_dir, progress=progress, log=log)
-        rows.append({
-            "key": key, "method": label, "algo": algo, "mean": res["br_return_mean"],
-            "std": res["br_return_std"], "per_seed": res["per_seed"],
-            "still_improving": res["still_improving"], "frozen_policy": res["frozen_policy"],
-            "samples": int(summary["env_steps"]), "payoff_samples": summary.get("payoff_steps", 0),
-            "br_samples": res["br_steps"], "paper": paper, "paper_std": paper_std,
-            "wall_s": round(time.perf_counter() - t0, 1),
-        })
-        log(f"{label}: best-response {res['br_team']} return {res['br_return_mean']:.1f} "
-            f"+- {res['br_return_std']:.1f}")
-    result = {"env": env, "team": team, "steps": steps, "br_steps": br_steps, "seeds": seeds,
-              "overrides": list(overrides or []), "rows": rows}
-    _write(out, result)
-    return result
+    from zacl.rundir import RunLock
+
+    with RunLock(out):  # one process on a comparison at a time
+        rows = []
+        for key, label, algo, mult, paper, paper_std, run_dir, state, summary, run in plans:
+            t0 = time.perf_counter()
+            log(f"{label}: training {algo} for {steps * mult:,} env steps x {seeds} seed(s)")
+            if state == "kept":
+                log(f"  {run_dir}: already trained, kept")
+            else:
+                if state == "resume":
+                    log(f"  {run_dir}: resuming from its checkpoint")
+                summary = train(run, resume=state == "resume", progress=progress, evaluate=False,
+                                log=log)
+            ex_dir = os.path.join(run_dir, "exploit")
+            ex_file = os.path.join(ex_dir, EXPLOIT_FILE)
+            if os.path.isfile(ex_file):
+                with open(ex_file) as f:
+                    res = json.load(f)
+                log(f"  {ex_dir}: best response already measured, kept")
+            else:
+                if os.path.exists(ex_dir):  # an interrupted best response: start it again
+                    shutil.rmtree(ex_dir)
+                log(f"{label}: best response to the frozen {team} for {br_steps:,} env steps")
+                res = exploit(run_dir, team, br_steps, ex_dir, progress=progress, log=log)
+            rows.append({
+                "key": key, "method": label, "algo": algo, "mean": res["br_return_mean"],
+                "std": res["br_return_std"], "per_seed": res["per_seed"],
+                "still_improving": res["still_improving"], "frozen_policy": res["frozen_policy"],
+                "samples": int(summary["env_steps"]),
+                "payoff_samples": summary.get("payoff_steps", 0),
+                "br_samples": res["br_steps"], "paper": paper, "paper_std": paper_std,
+                "wall_s": round(time.perf_counter() - t0, 1),
+            })
+            log(f"{label}: best-response {res['br_team']} return {res['br_return_mean']:.1f} "
+                f"+- {res['br_return_std']:.1f}")
+        result = {"env": env, "team": team, "steps": steps, "br_steps": br_steps, "seeds": seeds,
+                  "overrides": list(overrides or []), "rows": rows}
+        _write(out, result)
+        return result
 
 
 def _rank(values):
