@@ -365,6 +365,20 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", required=True, metavar="FILE.png")
     pl.add_argument("--labels", default=None, help="comma-separated legend labels")
 
+    dn = sub.add_parser("density", help="where the curriculum starts episodes (paper Fig. 4)",
+                        description="Draw the score-weighted density of one entity's position "
+                        "over the curriculum buffer's states at several points of training, "
+                        "beside the same under the default start distribution rho_0 (from the "
+                        "run's buffer snapshots, buffers/it-*.npz).")
+    dn.add_argument("run_dir", metavar="RUN_DIR")
+    dn.add_argument("--entity", default=None,
+                    help="e.g. 'prey 0', 'predator 1', 'hider 0', 'ramp 0' (default: the prey, "
+                    "or a hider)")
+    dn.add_argument("--points", type=_positive_int, default=4,
+                    help="snapshots to draw, evenly spaced over training (default 4)")
+    dn.add_argument("--out", default=None, metavar="FILE.png",
+                    help="default RUN_DIR/density-<entity>.png")
+
     rd = sub.add_parser("render", help="render an episode of a trained run as a GIF",
                         description="Play one episode with the run's trained policies (both "
                         "teams) from the default initial distribution (or, with --start "
@@ -598,6 +612,18 @@ def _plot(args) -> int:
     return 0
 
 
+def _density(args) -> int:
+    from zacl.train import RunDirError
+    from zacl.viz.density import DensityError, plot_density
+
+    try:
+        out = plot_density(args.run_dir, out=args.out, entity=args.entity, points=args.points)
+    except (DensityError, ConfigError, RunDirError, ImportError) as e:
+        return _fail("zacl density", str(e))
+    print(f"written: {out}")
+    return 0
+
+
 def _render(args) -> int:
     import jax
 
@@ -676,6 +702,8 @@ def main(argv=None) -> int:
         return _plot(args)
     if args.command == "render":
         return _render(args)
+    if args.command == "density":
+        return _density(args)
     if args.command == "exploit":
         return _exploit(args)
     if args.command == "bench":

@@ -82,6 +82,7 @@ class TrainConfig:
     iters_per_call: int = 10  # iterations scanned inside one jitted call
     checkpoint_every: int = 50  # iterations between checkpoints
     checkpoint_minutes: float = 5.0  # and at most this much training time between them
+    buffer_snapshot_every: int = 100  # iterations between buffer snapshots (0 = none)
     devices: int = 1  # shard the seed axis over this many devices
 
     def resolved(self) -> TrainConfig:
@@ -191,6 +192,8 @@ KEY_HELP = {
     "rnad_reg_every": "iterations between R-NaD regularisation-policy updates",
     "iters_per_call": "iterations per jitted call (= per log point)",
     "checkpoint_every": "iterations between checkpoints",
+    "buffer_snapshot_every": "iterations between snapshots of the curriculum buffer's "
+                             "entity positions and scores in buffers/ (zacl density); 0: none",
     "checkpoint_minutes": "minutes of training between checkpoints at most (also cuts a "
                           "jitted call short, at an iteration boundary)",
     "devices": "devices to shard the seeds over",
@@ -394,6 +397,9 @@ def validate(cfg: TrainConfig) -> None:
     for name in positive:
         if getattr(cfg, name) < 1:
             raise ConfigError(f"--set {name}", f"must be >= 1, got {getattr(cfg, name)}")
+    if cfg.buffer_snapshot_every < 0:
+        raise ConfigError("--set buffer_snapshot_every", f"must be >= 0 (0 = none), got "
+                          f"{cfg.buffer_snapshot_every}")
     if not cfg.checkpoint_minutes > 0:
         raise ConfigError("--set checkpoint_minutes", f"must be > 0, got {cfg.checkpoint_minutes}")
     if cfg.rollout_len < 0:

@@ -24,7 +24,7 @@ CHECKPOINT_FORMAT = 2
 LOCK_FILE = ".lock"
 #: config keys that only steer the host loop (not what is computed): editing them in a run's
 #: config.json is allowed
-HOST_KEYS = ("checkpoint_every", "checkpoint_minutes")
+HOST_KEYS = ("checkpoint_every", "checkpoint_minutes", "buffer_snapshot_every")
 
 
 class RunDirError(ValueError):

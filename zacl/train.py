@@ -579,6 +579,47 @@ def _merge(pending, metrics: dict, dt: float):
     return {k: np.concatenate([old[k], metrics[k]], axis=1) for k in metrics}, old_dt + dt
 
 
+BUFFERS_DIR = "buffers"
+#: states per seed a buffer snapshot keeps (a uniform subsample of the stored ones)
+SNAPSHOT_STATES = 1000
+
+
+def buffer_snapshotter(run: Run):
+    """``f(ts, iteration)`` writing ``buffers/it-<iteration>.npz``: per seed the entity
+    positions (n, E, 2) and scores (n,) of up to :data:`SNAPSHOT_STATES` stored states, for
+    ``zacl density``; None for a run without curriculum or an env that cannot place its
+    entities."""
+    if not run.cfg.curriculum or not run.env.entity_names():
+        return None
+    positions = jax.jit(jax.vmap(jax.vmap(run.env.entity_positions)))
+    os.makedirs(run.path(BUFFERS_DIR), exist_ok=True)
+
+    def write(ts, iteration: int) -> None:
+        buf = ts.buffer
+        pos = np.asarray(positions(buf.states))
+        valid, scores = np.asarray(buf.valid), np.asarray(buf.scores)
+        rng = np.random.default_rng(iteration)
+        arrays = {}
+        for s in range(run.seeds):
+            idx = np.flatnonzero(valid[s])
+            if len(idx) > SNAPSHOT_STATES:
+                idx = np.sort(rng.choice(idx, SNAPSHOT_STATES, replace=False))
+            arrays[f"pos_{s}"] = pos[s, idx].astype(np.float32)
+            arrays[f"score_{s}"] = scores[s, idx].astype(np.float32)
+        arrays["names"] = np.array(run.env.entity_names())
+        arrays["env_steps"] = np.array(iteration * run.trainer.steps_per_iteration)
+        path = run.path(os.path.join(BUFFERS_DIR, f"it-{iteration:08d}.npz"))
+        tmp = path + ".tmp"
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        except OSError as e:
+            raise RunDirError(f"cannot write {path} ({e.strerror or e})") from None
+
+    return write
+
+
 def _nonfinite_name(metrics: dict, col: int) -> str:
     """What went non-finite first in iteration column ``col``: a metric (and its seed), or
     the parameters."""
@@ -677,6 +718,7 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
             for line in f:
                 if line.strip():
                     phases.update(_phase_input(json.loads(line), phase_eval is not None))
+    snapshot = buffer_snapshotter(run)
     compile_s = 0.0
     if it < run.total_iters:
         due = [math.inf]  # time.monotonic() at which the running call should stop
@@ -757,6 +799,9 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
                             rec.update(phases.update(_phase_input(rec, phase_eval is not None)))
                         mf.write(json_record(rec) + "\n")
                         mf.flush()
+                        every = run.cfg.buffer_snapshot_every
+                        if snapshot is not None and every and it % every == 0:
+                            snapshot(ts, it)
                         if writer is not None:
                             writer.log(rec)
                         n0, n1 = run.env.team_names  # training-episode returns, not the eval's

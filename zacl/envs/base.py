@@ -81,6 +81,19 @@ class TeamEnv(abc.ABC):
     @abc.abstractmethod
     def sample_initial_state(self, key: jax.Array) -> State: ...
 
+    # ---- optional: where things are (for ``zacl density``) ------------------------------
+    def entity_names(self) -> tuple[str, ...]:
+        """Names of the entities :meth:`entity_positions` places (empty: not supported)."""
+        return ()
+
+    def entity_positions(self, state: State) -> jax.Array:
+        """(E, 2) positions of the entities named by :meth:`entity_names`."""
+        raise NotImplementedError(f"{type(self).__name__} does not place its entities")
+
+    def arena_bounds(self) -> tuple[float, float]:
+        """Least and greatest coordinate of the (square) arena, for plots."""
+        raise NotImplementedError(f"{type(self).__name__} has no arena bounds")
+
     @abc.abstractmethod
     def step_env(self, key: jax.Array, state: State, actions: jax.Array):
         """One transition without reset: ``(next_state, reward, terminated, truncated, info)``."""

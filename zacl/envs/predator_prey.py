@@ -321,6 +321,18 @@ class PredatorPrey(TeamEnv):
     def global_state(self, state):
         return self._entity_features(state).reshape(-1)
 
+    def entity_names(self):
+        c = self.cfg
+        return (*[f"predator {i}" for i in range(c.num_predators)],
+                *[f"prey {i}" for i in range(c.num_prey)],
+                *[f"obstacle {i}" for i in range(c.num_obstacles)])
+
+    def entity_positions(self, state):
+        return state.pos
+
+    def arena_bounds(self):
+        return -self.cfg.arena_size / 2, self.cfg.arena_size / 2
+
     def state_vector(self, state):
         """Positions of all entities, then (``state_velocities``) the agents' velocities."""
         parts = [state.pos.reshape(-1)]

@@ -983,6 +983,19 @@ class HideAndSeek(TeamEnv):
         parts.append(self._global_features(state))
         return jnp.concatenate(parts)
 
+    def entity_names(self):
+        c = self.cfg
+        return (*[f"hider {i}" for i in range(c.num_hiders)],
+                *[f"seeker {i}" for i in range(c.num_seekers)],
+                *[f"box {i}" for i in range(c.num_boxes)],
+                *[f"ramp {i}" for i in range(c.num_ramps)])
+
+    def entity_positions(self, state):
+        return jnp.concatenate([state.agent_pos, state.obj_pos], axis=0)
+
+    def arena_bounds(self):
+        return 0.0, ph.FLOOR
+
     def state_vector(self, state):
         """The curriculum's distance-test vector (``state_vector_names`` names its entries).
 
