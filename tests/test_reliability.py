@@ -24,6 +24,8 @@ from zacl import checkpoint, cli
 from zacl.train import Interrupted, Run, load_run, train
 
 SPI = 8 * 16  # env steps per iteration of FAST
+# a hang fails the test instead of stalling CI (pytest-timeout; subprocesses have their own)
+pytestmark = pytest.mark.timeout(900)
 
 
 def sets(extra=()):

@@ -81,6 +81,12 @@ class TeamEnv(abc.ABC):
     @abc.abstractmethod
     def sample_initial_state(self, key: jax.Array) -> State: ...
 
+    # ---- optional: the uniform curriculum's states --------------------------------------
+    def sample_uniform_state(self, key: jax.Array) -> State:
+        """A state drawn uniformly over the game's valid state space (not rho_0), for the
+        ``uniform`` curriculum ablation."""
+        raise NotImplementedError(f"{type(self).__name__} has no uniform state sampler")
+
     # ---- optional: where things are (for ``zacl density``) ------------------------------
     def entity_names(self) -> tuple[str, ...]:
         """Names of the entities :meth:`entity_positions` places (empty: not supported)."""

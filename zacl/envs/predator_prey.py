@@ -124,12 +124,12 @@ class PredatorPrey(TeamEnv):
         self._obs_order = np.array(order, np.int32)
 
     # ---- initial states -----------------------------------------------------------------
-    def _agent_boxes(self):
+    def _agent_boxes(self, layout=None):
         """Per agent the (lo, hi) corner of the square its centre is drawn from, (na, 2)."""
         cfg, na = self.cfg, self.num_agents
         half = cfg.arena_size / 2
         lim = half - self._size[:na, None]  # the disc stays inside the arena
-        if cfg.layout == "uniform":
+        if (layout or cfg.layout) == "uniform":
             return -lim, lim
         # SACL corners: predators in the lower-left quarter square, prey in the upper-right
         pred = (np.arange(na)[:, None] < cfg.num_predators)
@@ -137,10 +137,10 @@ class PredatorPrey(TeamEnv):
         hi = lo + half / 2
         return np.maximum(lo, -lim), np.minimum(hi, lim)
 
-    def _draw_obstacles(self, key):
+    def _draw_obstacles(self, key, layout=None):
         cfg = self.cfg
         half = cfg.arena_size / 2
-        spread = 0.9 * half if cfg.layout == "uniform" else half / 2
+        spread = 0.9 * half if (layout or cfg.layout) == "uniform" else half / 2
         return jax.random.uniform(key, (cfg.num_obstacles, 2), minval=-spread, maxval=spread)
 
     def _draw_independent(self, key):
@@ -158,13 +158,13 @@ class PredatorPrey(TeamEnv):
             agents = jnp.clip(lo.astype(np.float32) + u * (half / 2), -lim, lim)
         return jnp.concatenate([agents, self._draw_obstacles(k_obs)], axis=0)
 
-    def _draw_clear(self, key):
+    def _draw_clear(self, key, layout=None):
         """Obstacles uniform, then each agent at the first of ``spawn_tries`` candidates whose
         disc overlaps nothing placed before it. Returns (positions, all agents clear)."""
         cfg, na = self.cfg, self.num_agents
         keys = jax.random.split(key, na + 1)
-        lo, hi = self._agent_boxes()
-        placed = self._draw_obstacles(keys[0])
+        lo, hi = self._agent_boxes(layout)
+        placed = self._draw_obstacles(keys[0], layout)
         radii = self._size[na:]
         ok_all = jnp.ones((), bool)
         agents = []
@@ -195,6 +195,28 @@ class PredatorPrey(TeamEnv):
         else:
             pos = self._draw_independent(key)
         return PPState(pos=pos, vel=jnp.zeros_like(pos), t=jnp.zeros((), jnp.int32))
+
+    def sample_uniform_state(self, key):
+        """A state drawn uniformly over the valid state space (the ``uniform`` curriculum),
+        not from rho_0: every entity where the paper layout may put it (the whole arena,
+        for SACL's corner layout too), no agent overlapping another entity, and every agent
+        moving with a velocity uniform in the disc of its maximum speed."""
+        k_pos, k_retry, k_speed, k_dir = jax.random.split(key, 4)
+
+        def redraw(carry):
+            k, _, _ = carry
+            k, sub = jax.random.split(k)
+            return (k, *self._draw_clear(sub, "uniform"))
+
+        pos, ok = self._draw_clear(k_pos, "uniform")
+        _, pos, _ = jax.lax.while_loop(lambda c: ~c[2], redraw, (k_retry, pos, ok))
+        na = self.num_agents
+        speed = jnp.sqrt(jax.random.uniform(k_speed, (na,))) * self._max_speed  # uniform in
+        angle = jax.random.uniform(k_dir, (na,), minval=-jnp.pi, maxval=jnp.pi)  # the disc
+        vel = jnp.concatenate([(speed * 0.999)[:, None] * jnp.stack(
+            [jnp.cos(angle), jnp.sin(angle)], axis=-1),
+            jnp.zeros((self.cfg.num_obstacles, 2))], axis=0)
+        return PPState(pos=pos, vel=vel.astype(pos.dtype), t=jnp.zeros((), jnp.int32))
 
     def start_is_clear(self, state):
         """Whether no agent's disc overlaps an obstacle or another agent (a valid spawn)."""
