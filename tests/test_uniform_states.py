@@ -35,7 +35,30 @@ def test_predator_prey_uniform_states(name):
     assert np.all(np.asarray(rho0.vel) == 0)
 
 
+@pytest.mark.parametrize("name", ["hide-and-seek", "hide-and-seek-ramp-use"])
+def test_hide_and_seek_uniform_states(name):
+    from zacl.envs.hide_and_seek import physics as ph
+
+    env = make(name)
+    keys = jax.random.split(jax.random.PRNGKey(2), 2000)
+    st = jax.jit(jax.vmap(env.sample_uniform_state))(keys)
+    for i in range(0, 2000, 100):
+        env.check_state(jax.tree.map(lambda x, i=i: x[i], st))
+    ap, op = np.asarray(st.agent_pos), np.asarray(st.obj_pos)
+
+    def in_room(p):
+        return (p[..., 0] > ph.ROOM_X0) & (p[..., 1] < ph.ROOM_Y1)
+
+    nh = env.cfg.num_hiders
+    # the room is a quarter of the floor: a uniform hider or object is in it 1/4 of the time
+    # (rho_0 puts hiders and boxes always in it, ramps never); seekers start outside
+    assert abs(in_room(ap[:, 0]).mean() - 0.25) < 0.05
+    assert abs(in_room(op[:, -1]).mean() - 0.25) < 0.05
+    assert not in_room(ap[:, nh]).any()
+    assert np.ptp(np.asarray(st.obj_angle)[:, 0]) > 5.0  # boxes turned, not only axis-aligned
+
+
 def test_envs_without_a_uniform_sampler_say_so():
-    env = make("hide-and-seek")
+    env = make("grid-pursuit")
     with pytest.raises(NotImplementedError, match="uniform"):
         env.sample_uniform_state(jax.random.PRNGKey(0))

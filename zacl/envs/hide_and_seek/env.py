@@ -373,6 +373,23 @@ class HideAndSeek(TeamEnv):
         objs = jnp.concatenate([boxes, ramps])
         return self.place(agents, agent_angle, objs, obj_angle, door)
 
+    def sample_uniform_state(self, key):
+        """A start state uniform over the floor (the ``uniform`` curriculum), not rho_0:
+        every agent, box and ramp uniform over the whole 6 x 6 floor, all facings and object
+        angles uniform, the door anywhere along its walls; then :meth:`place` makes it
+        valid (overlaps pushed apart, seekers moved out of the room, as every start
+        requires). Starts are at rest, with nothing held or locked, as every episode start
+        of this game is."""
+        cfg = self.cfg
+        na, no = self.num_agents, self.num_objects
+        ks = jax.random.split(key, 5)
+        r, rm = cfg.agent_radius, self.half * math.sqrt(2.0)
+        agents = self._uniform_box(ks[0], (na,), (ph.LO + r,) * 2, (ph.HI - r,) * 2)
+        objs = self._uniform_box(ks[1], (no,), (ph.LO + rm,) * 2, (ph.HI - rm,) * 2)
+        agent_angle = jax.random.uniform(ks[2], (na,), minval=-math.pi, maxval=math.pi)
+        obj_angle = jax.random.uniform(ks[3], (no,), minval=-math.pi, maxval=math.pi)
+        return self.place(agents, agent_angle, objs, obj_angle, self._sample_door(ks[4]))
+
     def easy_initial_state(self, key):
         """Ramp-Use easy-task prior: the ramp's high end against a room wall (outside the
         room), the seeker about 0.6 m behind its low end, the hiders inside the room."""
