@@ -722,8 +722,11 @@ def console() -> None:
     from zacl import train
 
     def leave(signum, frame):  # outside a run (before it, or after it stopped)
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, RuntimeError, ValueError):  # re-entered or closed: exit anyway
+                pass
         os._exit(128 + signum)
 
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -731,8 +734,11 @@ def console() -> None:
     train._Signals.exit_at_once = True
     code = main()
     if code in (130, 143):
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, RuntimeError, ValueError):
+                pass
         os._exit(code)
     sys.exit(code)
 

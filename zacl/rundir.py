@@ -15,6 +15,7 @@ to their config, valid JSON logs and an up-front memory check.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -22,9 +23,10 @@ import os
 #: the layout of a checkpoint's meta; bumped when its meaning changes
 CHECKPOINT_FORMAT = 2
 LOCK_FILE = ".lock"
-#: config keys that only steer the host loop (not what is computed): editing them in a run's
-#: config.json is allowed
-HOST_KEYS = ("checkpoint_every", "checkpoint_minutes", "buffer_snapshot_every")
+#: config keys that only steer the host loop or its evaluations (not the parameters): editing
+#: them in a run's config.json is allowed
+HOST_KEYS = ("checkpoint_every", "checkpoint_minutes", "buffer_snapshot_every",
+             "phase_eval_episodes")
 
 
 class RunDirError(ValueError):
@@ -55,7 +57,11 @@ class RunLock:
             raise RunDirError(f"--out: cannot write to {self.out} ({e.strerror or e})") from None
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except OSError as e:
+            if e.errno not in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+                os.close(self.fd)  # a filesystem without flock: run unlocked
+                self.fd = None
+                return self
             pid = holder(self.out)
             os.close(self.fd)
             self.fd = None
@@ -98,9 +104,9 @@ def is_locked(out: str) -> bool:
     except OSError:
         return False
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        return True
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # shared: never blocks a starting owner
+    except OSError as e:
+        return e.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES)
     finally:
         os.close(fd)
     return False

@@ -16,8 +16,11 @@ A run directory holds:
   unless ``WANDB_DIR`` says where.
 
 Resuming continues exactly: the iteration is a pure function of the checkpointed state, so
-N steps and then a resume to 2N gives the same parameters as 2N in one go, and the same log
-records (log points are at multiples of ``iters_per_call``, whatever cut the calls short).
+N steps and then a resume to 2N gives the same parameters as 2N in one go. Log points are at
+multiples of ``iters_per_call`` (and at the end and PSRO's generations) whatever cut the
+calls short, so an interrupted and resumed run writes the same log records; a run stopped
+at a budget N that is not a log point ends with a record at N, so its resumed log splits
+that interval in two.
 Failures are exceptions with one-line messages: :class:`RunDirError`, :class:`ConfigError`,
 :class:`NonFiniteError` (exit status 3 in the CLI), :class:`Interrupted` (130 / 143).
 """
@@ -183,12 +186,13 @@ class Run:
 
 
 def _checked(iterate):
-    """``iterate`` with one more metric, ``nonfinite``: 1.0 when any float metric or any
-    actor or critic parameter came out NaN or infinite (one reduction per iteration, on
-    the device: no host sync)."""
+    """``iterate`` with one more metric, ``nonfinite``: 1.0 when any float metric, actor or
+    critic parameter, optimiser state or value normaliser came out NaN or infinite (one
+    reduction per iteration, on the device: no host sync)."""
     def step(ts):
         ts, metrics = iterate(ts)
-        leaves = [x for x in jax.tree.leaves((metrics, ts.actor_params, ts.critic_params))
+        learned = (ts.actor_params, ts.critic_params, ts.actor_opt, ts.critic_opt, ts.vnorm)
+        leaves = [x for x in jax.tree.leaves((metrics, learned))
                   if jnp.issubdtype(x.dtype, jnp.floating)]
         ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
         return ts, {**metrics, "nonfinite": (~ok).astype(jnp.float32)}
@@ -214,8 +218,10 @@ def check_new_run_dir(out: str, resume_hint: bool = False) -> None:
     if not os.path.isdir(out):
         raise RunDirError(f"--out: {out} exists and is not a directory; pick another directory")
     if is_locked(out):
-        raise RunDirError(f"--out: {out} is in use by another zacl run (PID "
-                          f"{holder(out)}); wait for it to finish or pick another directory")
+        pid = holder(out)
+        raise RunDirError(f"--out: {out} is in use by another zacl run "
+                          f"({f'PID {pid}' if pid else 'another process'}); wait for it to "
+                          "finish or pick another directory")
     if not [n for n in os.listdir(out) if n != LOCK_FILE]:
         return  # empty, or left by a run killed before it wrote anything
     if os.path.isfile(os.path.join(out, CONFIG_FILE)):
@@ -484,19 +490,16 @@ class _Signals:
         self._old = {}
 
     def _handle(self, signum, frame):
-        import sys
-
         if self.signum is not None:
-            if self.exit_at_once:
-                sys.stderr.write(f"\nstopped at once; the last checkpoint in {self.out} is kept "
-                                 f"(continue with: zacl train --resume {self.out})\n")
-                sys.stderr.flush()
+            if self.exit_at_once:  # os.write: a handler must not re-enter sys.stderr
+                os.write(2, f"\nstopped at once; the last checkpoint in {self.out} is kept "
+                         f"(continue with: zacl train --resume {self.out})\n".encode())
                 os._exit(128 + signum)
             raise Interrupted(signum, checkpointed=False)
         self.signum = signum
-        sys.stderr.write(f"\n{signal.Signals(signum).name}: stopping at the next iteration and "
-                         "writing a checkpoint (signal again to stop at once, losing the work "
-                         "since the last checkpoint)\n")
+        os.write(2, f"\n{signal.Signals(signum).name}: stopping at the next iteration and "
+                 "writing a checkpoint (signal again to stop at once, losing the work since "
+                 "the last checkpoint)\n".encode())
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -662,11 +665,15 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
     record = run.config_record()
     shapes = run.state_shapes()
     state = _state_bytes(shapes)
-    _check_memory(run, 3 * state, "training state, its update and its checkpoint copy")
+    _check_memory(run, 2 * state, "the training state and its update")
     done_iters, wall_before, pending = 0, 0.0, None
     if resume and has_ckpt:
         ts, meta = load_state(run)
-        done_iters, wall_before = int(meta["iteration"]), float(meta["wall_s"])
+        try:
+            done_iters, wall_before = int(meta["iteration"]), float(meta["wall_s"])
+        except (KeyError, TypeError, ValueError):
+            raise RunDirError(f"RUN_DIR: {run.path(CKPT_FILE)} has no iteration in its meta "
+                              "data; it was not written by zacl train") from None
         pending = _unpack_pending(meta.get("pending"))
         if done_iters > 0 and not os.path.isfile(run.path(METRICS_FILE)):
             log(f"warning: {run.path(METRICS_FILE)} is missing; its records of iterations 1-"
@@ -735,11 +742,17 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
                 slow = run.cfg.network == "attention"
                 log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; first "
                     f"call, this can take {'several minutes' if slow else 'a minute'})")
-            chunk = _compile(chunk_fn.lower(shapes, jnp.int32(1)), signals)
+            try:
+                chunk = _compile(chunk_fn.lower(shapes, jnp.int32(1)), signals)
+            except Interrupted:
+                log(f"interrupted while compiling (nothing lost: the checkpoint holds "
+                    f"{it * spi:,} env steps); continue with: zacl train --resume {run.out}")
+                raise
+            last_save_t = time.monotonic()  # checkpoint_minutes count training, not compiling
             mem = chunk.memory_analysis()
             if mem is not None:  # the state is allocated; the update and a host copy are not
-                _check_memory(run, mem.output_size_in_bytes + mem.temp_size_in_bytes + state,
-                              "the compiled update's buffers and a checkpoint copy")
+                _check_memory(run, mem.output_size_in_bytes + mem.temp_size_in_bytes,
+                              "the compiled update's buffers")
             estimator = None
             if run.generations:
                 from zacl.zerosum import psro
@@ -814,6 +827,10 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
                     bar.update(done * spi)  # one redraw per call, with the new postfix
                     if time.monotonic() >= due[0] and it > last_ckpt:
                         save()  # by wall time: a hard kill loses at most checkpoint_minutes
+        except OSError as e:  # the log, TensorBoard: a full disk, a vanished directory
+            raise RunDirError(f"cannot write to {run.out} ({e.strerror or e}); the last "
+                              f"checkpoint is kept; continue with: zacl train --resume "
+                              f"{run.out}") from None
         finally:
             if writer is not None:
                 writer.close()

@@ -100,7 +100,7 @@ def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team
 
 
 def _train_to(cfg, seeds, steps, run_dir, progress, log):
-    from zacl.train import CKPT_FILE, SUMMARY_FILE, Run, load_run, train
+    from zacl.train import CONFIG_FILE, SUMMARY_FILE, Run, load_run, train
 
     summary_path = os.path.join(run_dir, SUMMARY_FILE)
     if os.path.isfile(summary_path):
@@ -108,7 +108,7 @@ def _train_to(cfg, seeds, steps, run_dir, progress, log):
             summary = json.load(f)
         if summary.get("env_steps", 0) == steps:
             return summary
-    if os.path.isfile(os.path.join(run_dir, CKPT_FILE)):
+    if os.path.isfile(os.path.join(run_dir, CONFIG_FILE)):  # a checkpoint, or none yet
         run = load_run(run_dir, steps)
         if run.cfg != Run(cfg, seeds, steps, run_dir).cfg:
             raise ConfigError("--methods", f"{run_dir} was trained with another config; use "

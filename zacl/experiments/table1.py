@@ -56,7 +56,7 @@ def _plan_training(cfg, seeds, steps, out, measured):
             summary = json.load(f)
         if summary.get("env_steps", 0) >= steps or cfg.algo == "psro":
             return "kept", summary, None if measured else load_run(out)
-    if os.path.isfile(os.path.join(out, "checkpoint.npz")):
+    if os.path.isfile(os.path.join(out, "config.json")):  # a checkpoint, or none yet
         return "resume", None, load_run(out, steps)
     try:
         return "new", None, Run(cfg, seeds, steps, out)
