@@ -381,3 +381,13 @@ def test_clean_temp_files_removes_only_this_modules_temp_files(tmp_path):
     assert sorted(os.listdir(tmp_path)) == sorted(others + [".ckpt-dir.npz"])
     assert checkpoint.clean_temp_files(str(tmp_path)) == 0
     assert checkpoint.clean_temp_files(str(tmp_path / "missing")) == 0
+
+
+def test_fingerprint_diff_ignores_host_keys_an_older_zacl_stored():
+    from zacl.rundir import HOST_KEYS, fingerprint_diff
+    now = {"format": 2, "config": {"lr": 3e-4}, "seeds": [0], "env_params": {"horizon": 25}}
+    older = {**now, "config": {"lr": 3e-4, **{k: 7 for k in HOST_KEYS}}}
+    assert fingerprint_diff(older, now) == []
+    changed = {**older, "config": {**older["config"], "lr": 1e-3}}
+    assert fingerprint_diff(changed, now) == ["lr"]
+    assert fingerprint_diff({**now, "env_params": {"horizon": 50}}, now) == ["env.horizon"]

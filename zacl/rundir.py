@@ -156,13 +156,15 @@ def fingerprint_diff(stored: dict, now: dict) -> list[str]:
     """The keys in which a checkpoint's fingerprint ``stored`` and the run's ``now`` differ,
     as option names (``lr``, ``env.catch_reward``, ``seeds``). A key the checkpoint does not
     have (added to zacl since) is not a difference: it takes its default, which reproduces
-    the old behaviour."""
+    the old behaviour. Nor is a host-only key (:data:`HOST_KEYS`) that an older zacl
+    still wrote into the fingerprint."""
     diff = []
     for k in stored:
         if k in ("config", "env_params"):
             prefix = "" if k == "config" else "env."
             old, new = stored[k] or {}, now.get(k) or {}
-            diff += [f"{prefix}{n}" for n in old if old[n] != new.get(n)]
+            diff += [f"{prefix}{n}" for n in old
+                     if old[n] != new.get(n) and not (k == "config" and n in HOST_KEYS)]
         elif stored[k] != now.get(k):
             diff.append(k)
     return diff
