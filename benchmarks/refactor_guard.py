@@ -37,7 +37,8 @@ CASES = {
     "fsp-zacl": ("predator-prey", "fsp", ["curriculum=true", "groups=2", "snapshot_every=1"],
                  4, None),
     "pfsp": ("predator-prey", "pfsp", ["groups=2", "snapshot_every=1"], 4, None),
-    "psro": ("predator-prey", "psro", ["groups=2", "psro_population=2", "psro_eval_episodes=2"], 8, None),
+    "psro": ("predator-prey", "psro", ["groups=2", "psro_population=2",
+                                       "psro_eval_episodes=2"], 8, None),
     "rnad": ("predator-prey", "rnad", ["rnad_reg_every=2"], 4, None),
     "exploit": ("predator-prey", "mappo", ["groups=2"], 4, 1),
 }

@@ -34,7 +34,7 @@ import jax
 
 from zacl.config import TrainConfig
 from zacl.envs import make
-from zacl.learner.mappo import Trainer
+from zacl.trainer import Trainer
 
 
 def _best_time(fn, args, repeats: int) -> float:

@@ -244,8 +244,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--algo", choices=ALGOS, default=None, metavar="ALGO",
                    help=f"training scheme: {', '.join(ALGOS)} (see below); default zacl")
     t.add_argument("--curriculum", choices=CURRICULA, default=None,
-                   help="initial-state curriculum: zacl (value-ensemble buffer) or none; "
-                   "default zacl for --algo zacl, none otherwise")
+                   help="initial-state curriculum: zacl (ZACL's value-ensemble buffer), "
+                   "uniform (uniform over the valid state space), gmm (ALP-GMM-style "
+                   "mixture), goalgan (GoalGAN generator) or none; default zacl for --algo "
+                   "zacl, none otherwise")
     t.add_argument("--steps", type=_steps, default=None, metavar="N",
                    help="env steps per seed to train for (a new run: default 2e6; with "
                    "--resume: the new total, default the run's own). One step = one joint "
@@ -348,6 +350,28 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--br-set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override for the best responses")
     cp.add_argument("--no-progress", action="store_true", help="do not show progress bars")
+
+    ab = sub.add_parser(
+        "ablate", help="one of the paper's ablation families (Figs. 6, 7, 8, 10): ZACL "
+        "variants compared by exploitability, and whether the paper's ordering holds",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="FAMILY is metric (variance / td / gae, Fig. 6), sampler (buffer / gmm "
+        "/ goalgan / uniform, Fig. 7), rescore (latest / running_average / stale, Fig. 8) or "
+        "p_exp (0.1 / 0.7 / 0.9, Fig. 10). Every variant is trained and measured as by zacl "
+        "compare (same options, resumable the same way), and DIR/ablate.md, "
+        "DIR/ablate.json and DIR/ablate.png say per claim of the paper whether it holds, is "
+        "tied (the 95% interval of the difference holds 0) or is reversed.",
+        epilog="example:\n  zacl ablate sampler predator-prey --seeds 3 --steps 2e6 --out "
+        "~/runs/ablate-sampler")
+    ab.add_argument("family", metavar="FAMILY", help="metric, sampler, rescore or p_exp")
+    ab.add_argument("env", metavar="ENV", help=f"environment name: {', '.join(registered())}")
+    for a in cp._actions:  # zacl compare's options, except --methods
+        if a.option_strings and a.dest not in ("help", "methods"):
+            ab._add_action(a)
+    ab.add_argument("--from", dest="start", default=None, metavar="RUN_DIR",
+                    help="start every variant from this run's final policies, critics, "
+                    "optimisers and normalisers (and its curriculum buffer where the shapes "
+                    "agree); --steps then counts from there")
 
     ev = sub.add_parser("envs", help="list the registered environments, or one env's "
                         "parameters (--set env.NAME=VALUE) with their defaults",
@@ -470,7 +494,8 @@ def _train(args) -> int:
             cfg = TrainConfig.for_env(args.env, args.algo or "zacl")
             cfg = apply_overrides(cfg, args.set)
             if args.curriculum is not None:
-                cfg = dataclasses.replace(cfg, curriculum=args.curriculum == "zacl")
+                on, sampler = CURRICULA[args.curriculum]
+                cfg = dataclasses.replace(cfg, curriculum=on, sampler=sampler)
             validate(cfg)
             check_new_run_dir(args.out, resume_hint=True)
             try:
@@ -594,6 +619,32 @@ def _compare(args) -> int:
                        "compare.md, compare.json, compare.png, curves.png")
 
 
+def _ablate(args) -> int:
+    from zacl.envs import registered
+    from zacl.experiments.ablate import FAMILIES, ablate, format_report
+
+    prog = "zacl ablate"
+    if args.family not in FAMILIES:
+        return _fail(prog, f"FAMILY: unknown family {args.family!r} (choose from "
+                     f"{', '.join(FAMILIES)})")
+    if args.env not in registered():
+        return _fail(prog, f"ENV: unknown environment {args.env!r} (choose from "
+                     f"{', '.join(registered())})")
+    if not args.br_mult > 0:
+        return _fail(prog, f"--br-mult: must be > 0, got {args.br_mult}")
+
+    def run():
+        ablate(args.out, args.family, args.env, steps=args.steps, seeds=args.seeds,
+               points=args.points, br_mult=args.br_mult, br_seeds=args.br_seeds,
+               team=args.team, overrides=args.set, br_overrides=args.br_set,
+               progress=not args.no_progress, start=args.start)
+
+    if args.start is not None and not os.path.isfile(os.path.join(args.start, "config.json")):
+        return _fail(prog, f"--from: {args.start} is not a zacl run directory (no config.json)")
+    return _experiment(prog, args.out, run, lambda: format_report(args.out),
+                       "ablate.md, ablate.json, ablate.png, compare.md, curves.png")
+
+
 def _plot(args) -> int:
     from zacl.viz.plots import plot_runs
 
@@ -651,7 +702,7 @@ def _render(args) -> int:
     if args.start == "buffer":
         from zacl.curriculum.buffer import sample_indices
 
-        if ts.buffer is None:
+        if ts.buffer is None or run.cfg.sampler != "buffer":
             return _fail(prog, "--start: the run has no curriculum buffer (trained without "
                          "--curriculum zacl); use --start default")
         buf = jax.tree.map(lambda x: x[args.seed_index], ts.buffer)
@@ -696,6 +747,8 @@ def main(argv=None) -> int:
         return _table1(args)
     if args.command == "compare":
         return _compare(args)
+    if args.command == "ablate":
+        return _ablate(args)
     if args.command == "envs":
         return _envs(args)
     if args.command == "plot":

@@ -20,7 +20,9 @@ ALGOS = ("zacl", "mappo", "selfplay", "fsp", "pfsp", "psro", "rnad")
 #: the opponent scheme behind each algo
 SCHEMES = {"zacl": "selfplay", "mappo": "selfplay", "selfplay": "selfplay", "fsp": "fsp",
            "pfsp": "pfsp", "psro": "psro", "rnad": "selfplay"}
-CURRICULA = ("none", "zacl")
+#: ``--curriculum`` choices: name -> (``curriculum`` switch, ``sampler``)
+CURRICULA = {"none": (False, "buffer"), "zacl": (True, "buffer"), "uniform": (True, "uniform"),
+             "gmm": (True, "gmm"), "goalgan": (True, "goalgan")}
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,14 @@ class TrainConfig:
     max_insert: int = 256  # candidates accepted per iteration at most
     score_floor: float = 1e-8
     prior_states: int = 0  # easy-task prior: seed the buffer with this many env.easy states
+    # which curriculum (zacl.curriculum.samplers): buffer (ZACL) | uniform | gmm | goalgan
+    sampler: str = "buffer"
+    gmm_components: int = 8  # gmm: mixture components
+    gmm_iters: int = 5  # gmm: EM iterations per training iteration (warm-started)
+    gmm_uniform: float = 0.2  # gmm: share of component draws uniform over components
+    gan_steps: int = 20  # goalgan: GAN training steps per training iteration
+    gan_band_lo: float = 0.5  # goalgan: positives score between these quantiles of the
+    gan_band_hi: float = 0.95  # window's scores
     phase_eval_episodes: int = 0  # rho_0 evaluation episodes per log point (0: off)
     # zero-sum schemes (SPEC 3)
     groups: int = 5  # opponent groups per learning team (fsp, pfsp, psro, exploit)
@@ -177,6 +187,14 @@ KEY_HELP = {
     "max_insert": "most candidates accepted into the buffer per iteration",
     "score_floor": "added to every score when sampling from the buffer",
     "prior_states": "seed the buffer with this many easy states (env.easy_initial_state)",
+    "sampler": "where curriculum starts come from: buffer (ZACL's, default) | uniform (over "
+               "the valid state space) | gmm (ALP-GMM-style) | goalgan; also --curriculum",
+    "gmm_components": "gmm curriculum: Gaussian components",
+    "gmm_iters": "gmm curriculum: EM iterations per training iteration (warm-started)",
+    "gmm_uniform": "gmm curriculum: share of draws spread uniformly over the components",
+    "gan_steps": "goalgan curriculum: GAN training steps per training iteration",
+    "gan_band_lo": "goalgan curriculum: positives score at least this quantile of the window",
+    "gan_band_hi": "goalgan curriculum: positives score at most this quantile of the window",
     "phase_eval_episodes": "play this many episodes per seed from the default distribution "
                            "at every log point (logged as eval/...; hide-and-seek detects "
                            "its phases on them; 0 = off)",
@@ -384,6 +402,25 @@ def _check_attention(cfg: TrainConfig) -> None:
         raise ConfigError("--set attn_blocks", f"must be >= 0, got {cfg.attn_blocks}")
 
 
+def _check_sampler(cfg: TrainConfig) -> None:
+    from zacl.curriculum.samplers import SAMPLERS
+
+    if cfg.sampler not in SAMPLERS:
+        raise ConfigError("--set sampler", f"must be one of {', '.join(SAMPLERS)}, got "
+                          f"{cfg.sampler!r}")
+    if cfg.prior_states and cfg.sampler != "buffer":
+        raise ConfigError("--set prior_states", f"seeds ZACL's buffer; sampler={cfg.sampler} "
+                          "has none")
+    for name in ("gmm_components", "gmm_iters", "gan_steps"):
+        if getattr(cfg, name) < 1:
+            raise ConfigError(f"--set {name}", f"must be >= 1, got {getattr(cfg, name)}")
+    if not 0.0 <= cfg.gmm_uniform <= 1.0:
+        raise ConfigError("--set gmm_uniform", f"must lie in [0, 1], got {cfg.gmm_uniform}")
+    if not 0.0 <= cfg.gan_band_lo < cfg.gan_band_hi <= 1.0:
+        raise ConfigError("--set gan_band_lo", f"needs 0 <= gan_band_lo < gan_band_hi <= 1, "
+                          f"got {cfg.gan_band_lo} and {cfg.gan_band_hi}")
+
+
 def validate(cfg: TrainConfig) -> None:
     """Raise :class:`ConfigError` naming the first bad option."""
     from zacl.curriculum.scores import SCORE_NORMS, SCORE_TEAMS, SCORES
@@ -443,6 +480,7 @@ def validate(cfg: TrainConfig) -> None:
             raise ConfigError(f"--set {name}", f"must be > 0, got {getattr(cfg, name)}")
     if cfg.prior_states < 0:
         raise ConfigError("--set prior_states", f"must be >= 0, got {cfg.prior_states}")
+    _check_sampler(cfg)
     if cfg.network not in ("mlp", "attention"):
         raise ConfigError("--set network", f"must be mlp or attention, got {cfg.network!r}")
     _check_attention(cfg)

@@ -43,7 +43,6 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from zacl import __version__, checkpoint
 from zacl.config import ConfigError, TrainConfig, validate
 from zacl.envs import make
-from zacl.learner.mappo import Trainer
 from zacl.rundir import (
     LOCK_FILE,
     RunDirError,
@@ -58,6 +57,7 @@ from zacl.rundir import (
     json_record,
     write_atomic,
 )
+from zacl.trainer import Trainer
 
 __all__ = ["Run", "RunDirError", "NonFiniteError", "train", "load_run", "load_state",
            "check_new_run_dir", "evaluate_run", "format_summary"]
@@ -334,7 +334,7 @@ def _log_record(run: Run, iteration: int, metrics: dict, wall: float, dt: float,
     rec["episodes"] = float(episodes.sum())
     from_buffer, starts = m.pop("from_buffer").sum(axis=1), m.pop("starts").sum(axis=1)
     rec["from_buffer_frac"] = float((from_buffer / np.maximum(starts, 1)).mean())
-    if run.cfg.curriculum:
+    if "buffer/size" in m:  # a curriculum that keeps states (all but none and uniform)
         last = {k: m.pop(k)[:, -1] for k in ("buffer/size", "buffer/mean_score")}
         rec["buffer_size"] = float(last["buffer/size"].mean())
         rec["buffer_mean_score"] = float(last["buffer/mean_score"].mean())
@@ -590,9 +590,9 @@ SNAPSHOT_STATES = 1000
 def buffer_snapshotter(run: Run):
     """``f(ts, iteration)`` writing ``buffers/it-<iteration>.npz``: per seed the entity
     positions (n, E, 2) and scores (n,) of up to :data:`SNAPSHOT_STATES` stored states, for
-    ``zacl density``; None for a run without curriculum or an env that cannot place its
-    entities."""
-    if not run.cfg.curriculum or not run.env.entity_names():
+    ``zacl density``; None for a run without ZACL's buffer (no curriculum, or another
+    sampler) or an env that cannot place its entities."""
+    if not run.cfg.curriculum or run.cfg.sampler != "buffer" or not run.env.entity_names():
         return None
     positions = jax.jit(jax.vmap(jax.vmap(run.env.entity_positions)))
     os.makedirs(run.path(BUFFERS_DIR), exist_ok=True)

@@ -218,6 +218,67 @@ class PredatorPrey(TeamEnv):
             jnp.zeros((self.cfg.num_obstacles, 2))], axis=0)
         return PPState(pos=pos, vel=vel.astype(pos.dtype), t=jnp.zeros((), jnp.int32))
 
+    def _project(self, vec):
+        """The state a state vector stands for, clipped into the valid box: agents inside
+        the arena (as :meth:`sample_uniform_state` places them), obstacles within their
+        spread, velocities within the disc of each agent's maximum speed."""
+        cfg, na, ne = self.cfg, self.num_agents, self.num_entities
+        half = cfg.arena_size / 2
+        pos = vec[: 2 * ne].reshape(ne, 2)
+        lim = half - self._size[:na, None]
+        spread = 0.9 * half
+        pos = jnp.concatenate([jnp.clip(pos[:na], -lim, lim),
+                               jnp.clip(pos[na:], -spread, spread)], axis=0)
+        if cfg.state_velocities:
+            v = vec[2 * ne:].reshape(na, 2)
+            speed = jnp.sqrt(jnp.sum(v**2, axis=-1, keepdims=True))
+            cap = 0.999 * self._max_speed[:, None]
+            v = v * jnp.minimum(1.0, cap / jnp.maximum(speed, 1e-12))
+        else:
+            v = jnp.zeros((na, 2), pos.dtype)
+        vel = jnp.concatenate([v, jnp.zeros((cfg.num_obstacles, 2), pos.dtype)], axis=0)
+        return PPState(pos=pos.astype(jnp.float32), vel=vel.astype(jnp.float32),
+                       t=jnp.zeros((), jnp.int32))
+
+    def vector_is_valid(self, vec):
+        """Whether a state vector already is a valid start (inside the box, no overlap)."""
+        s = self._project(vec)
+        return jnp.allclose(self.state_vector(s), vec) & self.start_is_clear(s)
+
+    def state_from_vector(self, key, vec):
+        """A valid start near a state vector (the ``gmm`` and ``goalgan`` curricula's
+        proposals): clipped into the box (:meth:`_project`), then every agent that overlaps
+        another entity redrawn uniformly over the arena, up to ``spawn_tries`` rounds;
+        a uniform valid state if overlaps remain (rare: only in crowded arenas)."""
+        cfg, na = self.cfg, self.num_agents
+        state = self._project(vec)
+        lo, hi = self._agent_boxes("uniform")
+        r = self._size[:na, None] + self._size[None, :]
+        not_self = ~np.eye(na, self.num_entities, dtype=bool)
+
+        def clashing(pos):
+            d2 = jnp.sum((pos[:na, None, :] - pos[None, :, :]) ** 2, axis=-1)
+            return jnp.any((d2 <= r**2) & not_self, axis=1)  # (na,)
+
+        def body(carry):
+            k, pos, n = carry
+            k, sub = jax.random.split(k)
+            redraw = lo + jax.random.uniform(sub, (na, 2)) * (hi - lo)
+            bad = clashing(pos)
+            # Redraw one clashing agent per round (the first), so a resolved pair stays put.
+            first = jnp.arange(na) == jnp.argmax(bad)
+            agents = jnp.where((first & bad)[:, None], redraw, pos[:na])
+            return k, pos.at[:na].set(agents), n + 1
+
+        k_fix, k_fall = jax.random.split(key)
+        _, pos, _ = jax.lax.while_loop(
+            lambda c: jnp.any(clashing(c[1])) & (c[2] < cfg.spawn_tries), body,
+            (k_fix, state.pos, jnp.zeros((), jnp.int32)))
+        fixed = state.replace(pos=pos)
+        ok = self.start_is_clear(fixed)
+        fallback = self.sample_uniform_state(k_fall)
+        return jax.tree.map(lambda a, b: jnp.where(ok, a, b), fixed, fallback)
+
     def start_is_clear(self, state):
         """Whether no agent's disc overlaps an obstacle or another agent (a valid spawn)."""
         na = self.num_agents

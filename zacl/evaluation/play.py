@@ -15,7 +15,7 @@ def make_play(trainer, episodes: int):
     uniformly at random. Episodes start from the env's default distribution and run to the
     end of the horizon (or termination).
     """
-    from zacl.learner.mappo import sample_heads
+    from zacl.networks.heads import sample_heads
 
     env = trainer.env
 
@@ -71,7 +71,7 @@ def _episode_fn(trainer, with_stats: bool = False):
     actions of the two teams' actor parameters, to the end of the horizon or termination.
     Returns the team returns (2,), and with ``with_stats`` also the env's ``ep/...``
     statistics at the episode's last step (a dict of scalars)."""
-    from zacl.learner.mappo import sample_heads
+    from zacl.networks.heads import sample_heads
 
     env = trainer.env
     names = []
@@ -131,7 +131,7 @@ def play_episode(trainer, actor_params, key, greedy: bool = False, init_state=No
     rewards (horizon, 2) (zero after the end) and the per-step info dicts (horizon,).
     ``greedy`` takes each head's most likely action instead of sampling.
     """
-    from zacl.learner.mappo import sample_heads
+    from zacl.networks.heads import sample_heads
 
     env = trainer.env
 

@@ -99,7 +99,53 @@ def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team
     return plan
 
 
-def _train_to(cfg, seeds, steps, run_dir, progress, log):
+#: the parts of the training state ``--from`` copies: the policies, critics, their optimisers
+#: and value normalisers (the curriculum's and the scheme's state start fresh unless they
+#: have the same structure and shapes as the source's, see :func:`start_from`)
+LEARNER_FIELDS = ("actor_params", "critic_params", "actor_opt", "critic_opt", "vnorm")
+
+
+def start_from(src_dir: str, cfg, seeds: int):
+    """An ``init_hook`` that starts a new run of ``cfg`` from the final state of the run in
+    ``src_dir``: its actors, critics, optimiser states and value normalisers, and also its
+    curriculum state where that has the same structure and shapes (e.g. ZACL's buffer for a
+    ``rescore`` or ``p_exp`` variant; a GMM variant starts its window fresh). Everything
+    else (env states, iteration count, keys) is the new run's own. Raises ConfigError when
+    the source's seeds or network shapes differ."""
+    import jax
+
+    from zacl.train import Run, load_run, load_state
+
+    src = load_run(src_dir)
+    if src.seeds != seeds:
+        raise ConfigError("--from", f"{src_dir} has {src.seeds} seed(s), the comparison "
+                          f"--seeds {seeds}; use the same number")
+    probe = Run(cfg, seeds, 1, os.path.join(src_dir, ".probe"))
+    want, have = probe.state_shapes(), src.state_shapes()
+
+    def shapes(tree):
+        return jax.tree.map(lambda x: (x.shape, str(x.dtype)), tree)
+
+    for f in LEARNER_FIELDS:
+        a, b = getattr(want, f), getattr(have, f)
+        if jax.tree.structure(a) != jax.tree.structure(b) or shapes(a) != shapes(b):
+            raise ConfigError("--from", f"{src_dir} has other {f} shapes than this "
+                              "comparison's methods (same env, network, hidden and ensemble "
+                              "sizes needed)")
+    same_cur = (jax.tree.structure(want.buffer) == jax.tree.structure(have.buffer)
+                and shapes(want.buffer) == shapes(have.buffer))
+
+    def hook(ts):
+        src_ts, _ = load_state(src)
+        parts = {f: getattr(src_ts, f) for f in LEARNER_FIELDS}
+        if same_cur:
+            parts["buffer"] = src_ts.buffer
+        return ts.replace(**parts)
+
+    return hook
+
+
+def _train_to(cfg, seeds, steps, run_dir, progress, log, init_hook=None):
     from zacl.train import CONFIG_FILE, SUMMARY_FILE, Run, load_run, train
 
     summary_path = os.path.join(run_dir, SUMMARY_FILE)
@@ -114,7 +160,8 @@ def _train_to(cfg, seeds, steps, run_dir, progress, log):
             raise ConfigError("--methods", f"{run_dir} was trained with another config; use "
                               "another --out or the same options")
         return train(run, resume=True, progress=progress, evaluate=False, log=log)
-    return train(Run(cfg, seeds, steps, run_dir), progress=progress, evaluate=False, log=log)
+    return train(Run(cfg, seeds, steps, run_dir, init_hook=init_hook), progress=progress,
+                 evaluate=False, log=log)
 
 
 def _snapshot(run_dir: str, snap: str, steps: int) -> None:
@@ -141,7 +188,11 @@ def _snapshot(run_dir: str, snap: str, steps: int) -> None:
 def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
             steps: int = 5_000_000, seeds: int = 3, points: int = 3, br_mult: float = 2.0,
             br_seeds: int = 3, team: str = "prey", overrides=(), br_overrides=(),
-            progress: bool = True, log=print) -> dict:
+            progress: bool = True, log=print, after_round=None, start: str | None = None) -> dict:
+    """See the module docstring. ``after_round()`` is called after every round of best
+    responses, once compare's own report is written (``zacl ablate`` writes its own).
+    ``start``: a run directory every method starts from (:func:`start_from`); ``steps``
+    and the points then count from there."""
     from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
 
     plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team)
@@ -151,6 +202,8 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
         spec = {"env": env, "methods": list(methods), "steps": steps, "seeds": seeds,
                 "points": points, "br_mult": br_mult, "br_seeds": br_seeds, "team": team,
                 "overrides": list(overrides), "br_overrides": list(br_overrides)}
+        if start is not None:
+            spec["start"] = os.path.abspath(start)
         spec_path = os.path.join(out, "compare-spec.json")
         if os.path.isfile(spec_path):
             with open(spec_path) as f:
@@ -171,7 +224,8 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
                 if os.path.isfile(os.path.join(snap, "checkpoint.npz")):
                     continue
                 log(f"{m['name']}: training to {p:,} env steps x {seeds} seed(s)")
-                _train_to(m["cfg"], seeds, p, run_dir, progress, log)
+                hook = None if start is None else start_from(start, m["cfg"], seeds)
+                _train_to(m["cfg"], seeds, p, run_dir, progress, log, hook)
                 _snapshot(run_dir, snap, p)
         # 2. Best responses: the last point first (the headline figure), then along training.
         order = [len(plan[0]["points"]) - 1] + list(range(len(plan[0]["points"]) - 1))
@@ -194,6 +248,8 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
                                                                      *br_overrides],
                             progress=progress, log=log, resume=True)
             result = collect(out)  # a report after every round of best responses
+            if after_round is not None:
+                after_round()
         result = collect(out)
         result["wall_s"] = round(time.perf_counter() - t0, 1)
         return result

@@ -22,6 +22,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from zacl.networks.heads import logp_heads
+
 
 def init(actor_params):
     """Both regularisation policies start as the initial policy."""
@@ -34,20 +36,19 @@ def alpha(iteration, every: int):
     return jnp.minimum(1.0, 2.0 * step / every)
 
 
-def reward_terms(trainer, ts, obs, actions, logits):
-    """The reward-transform terms (B, 2) for one step, given the acting ``logits`` per team."""
-    from zacl.learner.mappo import logp_heads
-
-    a = alpha(ts.iteration, trainer.cfg.rnad_reg_every)
-    eta = trainer.cfg.rnad_eta
+def reward_terms(owner, ts, obs, actions, logits):
+    """The reward-transform terms (B, 2) for one step, given the acting ``logits`` per team.
+    ``owner`` has the teams' actor networks (``actors``), action ``dims``, ``env`` and ``cfg``
+    (a :class:`zacl.zerosum.schemes.Scheme`, or the trainer that holds one)."""
+    a = alpha(ts.iteration, owner.cfg.rnad_reg_every)
+    eta, dims = owner.cfg.rnad_eta, owner.dims
     log_ratio = []
-    for i, sl in enumerate(trainer.env.team_slices):
+    for i, sl in enumerate(owner.env.team_slices):
         act = actions[:, sl]
-        cur, _ = logp_heads(logits[i], act, trainer.dims)
-        reg, _ = logp_heads(trainer.actors[i].logits(ts.rnad["reg"][i], obs[:, sl]), act,
-                            trainer.dims)
-        prev, _ = logp_heads(trainer.actors[i].logits(ts.rnad["prev"][i], obs[:, sl]), act,
-                             trainer.dims)
+        cur, _ = logp_heads(logits[i], act, dims)
+        reg, _ = logp_heads(owner.actors[i].logits(ts.rnad["reg"][i], obs[:, sl]), act, dims)
+        prev, _ = logp_heads(owner.actors[i].logits(ts.rnad["prev"][i], obs[:, sl]), act,
+                             dims)
         log_ratio.append(jnp.sum(cur - (a * reg + (1.0 - a) * prev), axis=-1))
     t0 = -eta * log_ratio[0] + eta * log_ratio[1]
     return jax.lax.stop_gradient(jnp.stack([t0, -t0], axis=-1))
