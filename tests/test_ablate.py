@@ -74,6 +74,7 @@ SMALL = ["num_envs=8", "rollout_len=16", "epochs=1", "minibatches=2", "hidden=16
          "capacity=64", "max_insert=16", "env.horizon=12", "delta=0.3"]
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_from_copies_the_learner_and_a_buffer_of_the_same_shape(tmp_path):
     import jax
     import numpy as np

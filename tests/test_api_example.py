@@ -5,9 +5,12 @@ from __future__ import annotations
 import os
 import runpy
 
+import pytest
+
 EXAMPLE = os.path.join(os.path.dirname(__file__), os.pardir, "examples", "api.py")
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_api_example_runs(tmp_path, capsys):
     main = runpy.run_path(EXAMPLE, run_name="zacl_api_example")["main"]
     result = main(out=str(tmp_path), steps=1600, overrides=("num_envs=10", "hidden=16"),

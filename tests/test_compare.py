@@ -51,6 +51,7 @@ def test_bootstrap_intervals():
 TINY = ["num_envs=16", "epochs=1", "hidden=16", "iters_per_call=2", "env.horizon=10"]
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_compare_end_to_end_and_resume(tmp_path):
     out = str(tmp_path / "cmp")
     kw = dict(env="predator-prey", methods=["mappo", "ent=mappo,entropy_coef=0.05"],

@@ -1,5 +1,7 @@
 """The hide-and-seek phase detector on hand-built log records."""
 
+import pytest
+
 from zacl.evaluation.phases import PHASES, PhaseDetector
 
 
@@ -57,6 +59,7 @@ def test_phase_input_reads_the_evaluation_episodes():
     assert _phase_input(old, True) is old
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_training_logs_phases_from_default_distribution_episodes(tmp_path):
     """A tiny ZACL run on hide-and-seek with ``phase_eval_episodes``: every log record
     carries the evaluation episodes' statistics (from rho_0, whatever the curriculum
@@ -85,6 +88,7 @@ def test_training_logs_phases_from_default_distribution_episodes(tmp_path):
     assert any(rec["eval/ep/seen_frac"] != rec["ep/seen_frac"] for rec in recs)
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_ramp_use_logs_success_from_default_distribution(tmp_path):
     """Evaluation episodes run for any env with ``phase_eval_episodes > 0``: on Ramp-Use
     (no phase detector) the log carries ``eval/ep/success``, the success rate from rho_0,

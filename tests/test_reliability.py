@@ -202,6 +202,7 @@ def test_missing_summary_is_completed_by_resume(done_run, tmp_path, capsys):
     assert rc == 0 and "nothing to do" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_signal_during_the_final_evaluation(tmp_path, monkeypatch):
     """A signal in the evaluation stops it; the run is checkpointed at its end and
     --resume writes the evaluation and summary."""
@@ -225,6 +226,7 @@ def test_signal_during_the_final_evaluation(tmp_path, monkeypatch):
     assert s["iterations"] == 2 and len(s["eval"]["trained_vs_random"]["per_seed"]) == 2
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_deleted_metrics_log_is_reported_on_resume(done_run, tmp_path, capsys):
     d = copy_run(done_run, tmp_path / "d")
     (d / "metrics.jsonl").unlink()
@@ -312,6 +314,7 @@ def test_lock_sigterm_and_a_second_signal(tmp_path):
     assert leaves(out)[1]["iteration"] >= meta["iteration"]
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_kill_9_then_resume_is_bit_identical(tmp_path):
     """Checkpoints by wall time cut the jitted calls short; a kill -9 after some of them and a
     resume give the parameters and log records of an uninterrupted run."""

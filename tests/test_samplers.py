@@ -138,7 +138,8 @@ def _prey_x_critique(env, where):
     return Critique(values=values, return_var=lambda i: jnp.float32(1.0))
 
 
-@pytest.mark.parametrize("sampler", ["gmm", "goalgan"])
+@pytest.mark.parametrize("sampler", [
+    "gmm", pytest.param("goalgan", marks=pytest.mark.slow)])  # goalgan: out of CI for time
 def test_model_samplers_propose_where_the_scores_are(env, sampler):
     """Fed uniform states scored high only where the prey has x > 0.2, the GMM and the GAN
     propose such states far more often than the uniform states that trained them."""

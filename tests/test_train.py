@@ -91,6 +91,7 @@ def test_checkpoint_refuses_other_config(resumed_pair, tmp_path):
         checkpoint.load(os.path.join(a, "checkpoint.npz"), other.init_state())
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_v01_run_directory_loads_with_its_old_env(resumed_pair, tmp_path):
     """A run written by zacl 0.1 (no env_params in config.json, no buffer ages in the
     checkpoint) loads with the env of that time and resumes; a run whose recorded env
@@ -170,6 +171,7 @@ def _run_cli(args, env=None, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_ctrl_c_writes_checkpoint_and_resumes(tmp_path):
     out = tmp_path / "run"
     sets = [x for s in FAST if not s.startswith("checkpoint_every") for x in ("--set", s)]

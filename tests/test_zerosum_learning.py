@@ -71,25 +71,29 @@ def tmp(tmp_path_factory):
     return tmp_path_factory.mktemp("zs-learning")
 
 
-@pytest.mark.parametrize("env", ["rps", "biased-rps"])
+# biased-rps: out of CI for its 20-minute budget (run with -m slow)
+BIASED_SLOW = pytest.param("biased-rps", marks=pytest.mark.slow)
+
+
+@pytest.mark.parametrize("env", ["rps", BIASED_SLOW])
 def test_naive_selfplay_does_not_converge(tmp, env):
     run, p = _train(tmp, env, "selfplay", 1_000_000, NAIVE)
     assert _expl(run, p, "latest") > 0.3, p
 
 
-@pytest.mark.parametrize("env", ["rps", "biased-rps"])
+@pytest.mark.parametrize("env", ["rps", BIASED_SLOW])
 def test_fsp_average_converges(tmp, env):
     run, p = _train(tmp, env, "fsp")
     assert _expl(run, p, "mixture") < 0.05, p
 
 
-@pytest.mark.parametrize("env", ["rps", "biased-rps"])
+@pytest.mark.parametrize("env", ["rps", BIASED_SLOW])
 def test_rnad_last_iterate_converges(tmp, env):
     run, p = _train(tmp, env, "rnad")
     assert _expl(run, p, "latest") < 0.05, p
 
 
-@pytest.mark.parametrize("env", ["rps", "biased-rps"])
+@pytest.mark.parametrize("env", ["rps", BIASED_SLOW])
 def test_nash_psro_converges(tmp, env):
     run, p = _train(tmp, env, "psro", 600_000)
     assert _expl(run, p, "mixture") < 0.05, p
