@@ -75,6 +75,7 @@ def tmp(tmp_path_factory):
 BIASED_SLOW = pytest.param("biased-rps", marks=pytest.mark.slow)
 
 
+@pytest.mark.slow  # a negative control; out of CI for its 20-minute budget
 @pytest.mark.parametrize("env", ["rps", BIASED_SLOW])
 def test_naive_selfplay_does_not_converge(tmp, env):
     run, p = _train(tmp, env, "selfplay", 1_000_000, NAIVE)

@@ -596,7 +596,6 @@ def _experiment(prog: str, out: str, run, report, written: str) -> int:
 
 
 def _compare(args) -> int:
-    from zacl.envs import registered
     from zacl.experiments.compare import compare, format_report
 
     prog = "zacl compare"
@@ -604,11 +603,10 @@ def _compare(args) -> int:
     for spec in args.methods or ["zacl,mappo"]:
         # "a,b" is two plain algos; "name=algo,k=v" one method with overrides
         methods += [spec] if "=" in spec else [m for m in spec.split(",") if m.strip()]
-    if args.env not in registered():
-        return _fail(prog, f"ENV: unknown environment {args.env!r} (choose from "
-                     f"{', '.join(registered())})")
-    if not args.br_mult > 0:
-        return _fail(prog, f"--br-mult: must be > 0, got {args.br_mult}")
+    bad = _bad_comparison_args(args)
+    if bad:
+        return _fail(prog, bad)
+
     def run():
         compare(args.out, args.env, methods, steps=args.steps, seeds=args.seeds,
                 points=args.points, br_mult=args.br_mult, br_seeds=args.br_seeds,
@@ -619,19 +617,27 @@ def _compare(args) -> int:
                        "compare.md, compare.json, compare.png, curves.png")
 
 
-def _ablate(args) -> int:
+def _bad_comparison_args(args) -> str | None:
+    """What is wrong with zacl compare's (and ablate's) ENV and --br-mult, or None."""
     from zacl.envs import registered
+
+    if args.env not in registered():
+        return f"ENV: unknown environment {args.env!r} (choose from {', '.join(registered())})"
+    if not args.br_mult > 0:
+        return f"--br-mult: must be > 0, got {args.br_mult}"
+    return None
+
+
+def _ablate(args) -> int:
     from zacl.experiments.ablate import FAMILIES, ablate, format_report
 
     prog = "zacl ablate"
     if args.family not in FAMILIES:
         return _fail(prog, f"FAMILY: unknown family {args.family!r} (choose from "
                      f"{', '.join(FAMILIES)})")
-    if args.env not in registered():
-        return _fail(prog, f"ENV: unknown environment {args.env!r} (choose from "
-                     f"{', '.join(registered())})")
-    if not args.br_mult > 0:
-        return _fail(prog, f"--br-mult: must be > 0, got {args.br_mult}")
+    bad = _bad_comparison_args(args)
+    if bad:
+        return _fail(prog, bad)
 
     def run():
         ablate(args.out, args.family, args.env, steps=args.steps, seeds=args.seeds,
