@@ -180,8 +180,8 @@ def test_bad_sampler_options_name_the_option(sets, needle):
 
 
 def test_an_env_without_state_from_vector_is_refused_for_gmm():
-    env = make("hide-and-seek")
-    cfg = TrainConfig.for_env("hide-and-seek", "zacl")
+    env = make("grid-pursuit")
+    cfg = TrainConfig.for_env("grid-pursuit", "zacl")
     for sampler in ("gmm", "goalgan"):
         with pytest.raises(ConfigError, match="state_from_vector"):
             make_curriculum(env, apply_overrides(cfg, [f"sampler={sampler}"]).resolved())

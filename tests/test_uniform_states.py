@@ -62,3 +62,20 @@ def test_envs_without_a_uniform_sampler_say_so():
     env = make("grid-pursuit")
     with pytest.raises(NotImplementedError, match="uniform"):
         env.sample_uniform_state(jax.random.PRNGKey(0))
+
+
+@pytest.mark.parametrize("name", ["hide-and-seek", "hide-and-seek-ramp-use"])
+def test_hide_and_seek_state_from_vector(name):
+    """The gmm / goalgan proposals' map: a valid start's vector gives back its placement;
+    any vector (noise, far off the floor) gives a valid start."""
+    env = make(name)
+    keys = jax.random.split(jax.random.PRNGKey(0), 16)
+    states = jax.vmap(env.sample_uniform_state)(keys)
+    back = jax.jit(jax.vmap(env.state_from_vector))(keys, jax.vmap(env.state_vector)(states))
+    np.testing.assert_allclose(np.asarray(back.agent_pos), np.asarray(states.agent_pos),
+                               atol=2e-3)
+    np.testing.assert_allclose(np.asarray(back.obj_pos), np.asarray(states.obj_pos), atol=2e-3)
+    noise = 10.0 * jax.random.normal(jax.random.PRNGKey(1), (16, env.state_vector_dim))
+    made = jax.jit(jax.vmap(env.state_from_vector))(keys, noise)
+    for i in range(16):
+        env.check_state(jax.tree.map(lambda x, i=i: x[i], made))

@@ -390,6 +390,51 @@ class HideAndSeek(TeamEnv):
         obj_angle = jax.random.uniform(ks[3], (no,), minval=-math.pi, maxval=math.pi)
         return self.place(agents, agent_angle, objs, obj_angle, self._sample_door(ks[4]))
 
+    def state_from_vector(self, key, vec):
+        """A valid start near a :meth:`state_vector` (the ``gmm`` and ``goalgan``
+        curricula's proposals): agent and object positions clipped to the floor, facings and
+        object angles read from their unit vectors (a box's quarter-turn angle divided back),
+        the door from the vector where the game has one (else drawn, ``key``); then
+        :meth:`place` makes it valid. Velocities, heights, holds and locks are not read:
+        every start of this game is at rest with nothing held or locked."""
+        cfg = self.cfg
+        na, no = self.num_agents, self.num_objects
+        v = jnp.asarray(vec, F32) / np.float32(cfg.state_scale)
+        r, rm = cfg.agent_radius, self.half * math.sqrt(2.0)
+        i = 0
+
+        def read(n):
+            nonlocal i
+            out = v[i:i + n]
+            i += n
+            return out
+
+        agents = jnp.clip(read(2 * na).reshape(na, 2), ph.LO + r, ph.HI - r)
+        angle = jnp.zeros((na,), F32)
+        objs = jnp.zeros((no, 2), F32)
+        oang = jnp.zeros((no,), F32)
+        if cfg.state_features == "positions":
+            objs = read(2 * no).reshape(no, 2)
+        else:
+            act = self._sv_agents
+            k = len(act)
+            read(2 * k)  # velocities
+            c, s = read(k), read(k)
+            angle = angle.at[act].set(jnp.arctan2(s, c))
+            read(k)  # heights
+            if no:
+                objs = read(2 * no).reshape(no, 2)
+                read(2 * no)  # velocities
+                c, s = read(no), read(no)
+                oang = jnp.arctan2(s, c) / jnp.asarray(self._angle_sym)
+                read((no if not cfg.hider_frozen else 0) + 2 * no)  # locks and holds
+        objs = jnp.clip(objs, ph.LO + rm, ph.HI - rm)
+        has_door = cfg.door or cfg.state_features == "positions"
+        door = read(2) if has_door else self._sample_door(key)
+        if has_door and not cfg.door:
+            door = self._sample_door(key)  # no door: the stored value means nothing
+        return self.place(agents, angle, objs, oang, door)
+
     def easy_initial_state(self, key):
         """Ramp-Use easy-task prior: the ramp's high end against a room wall (outside the
         room), the seeker about 0.6 m behind its low end, the hiders inside the room."""
