@@ -39,9 +39,9 @@ def env():
 
 @pytest.fixture(scope="module", params=list(KINDS))
 def trained(request, env):
-    """Four iterations of each sampler: (sampler, trainer, final state, metrics)."""
+    """Five iterations of each sampler: (sampler, trainer, final state, metrics)."""
     tr = Trainer(env, cfg_for(request.param, ["p_exp=1.0"]))
-    ts, m = jax.jit(lambda s: tr.iterate_many(s, 4))(tr.init(jax.random.PRNGKey(0)))
+    ts, m = jax.jit(lambda s: tr.iterate_many(s, 5))(tr.init(jax.random.PRNGKey(0)))
     return request.param, tr, ts, jax.tree.map(np.asarray, m)
 
 
@@ -62,8 +62,8 @@ def test_every_sampler_starts_episodes_after_its_first_update(trained):
         assert np.all(np.isfinite(v)), (name, k)
     if name in ("gmm", "goalgan"):
         # the window fills by max_insert per iteration, then rolls over
-        np.testing.assert_array_equal(m["buffer/size"], [16, 32, 48, 64])
-        assert m["buffer/evicted"][-1] == 16
+        np.testing.assert_array_equal(m["buffer/size"], [16, 32, 48, 64, 64])
+        np.testing.assert_array_equal(m["buffer/evicted"], [0, 0, 0, 0, 16])
 
 
 def test_starts_are_valid_states(trained, env):

@@ -269,6 +269,7 @@ class _WindowCurriculum(Curriculum):
             cand_scores = cscores.combine_teams(jnp.stack(critique.errors),
                                                 cfg.score_team).reshape(n)[pick]
         slots = (iteration * c + jnp.arange(c)) % win.capacity
+        evicted = jnp.sum(win.valid[slots].astype(jnp.float32))  # overwritten stored states
         win = win.replace(
             states=jax.tree.map(lambda s, x: s.at[slots].set(x), win.states, cand),
             vecs=win.vecs.at[slots].set(jax.vmap(env.state_vector)(cand)),
@@ -278,8 +279,7 @@ class _WindowCurriculum(Curriculum):
         size = jnp.sum(win.valid.astype(jnp.float32))
         mean = jnp.sum(jnp.where(win.valid, win.scores, 0.0)) / jnp.maximum(size, 1.0)
         return win, {"buffer/size": size, "buffer/mean_score": mean,
-                     "buffer/inserted": jnp.float32(c), "buffer/evicted":
-                     jnp.where(size >= win.capacity, jnp.float32(c), 0.0)}
+                     "buffer/inserted": jnp.float32(c), "buffer/evicted": evicted}
 
     def proposals(self, model, key):  # pragma: no cover - abstract
         raise NotImplementedError
