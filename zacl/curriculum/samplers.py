@@ -39,16 +39,9 @@ from zacl.curriculum import buffer as cbuf
 from zacl.curriculum import gmm as cgmm
 from zacl.curriculum import goalgan as cgan
 from zacl.curriculum import scores as cscores
-from zacl.envs.base import TeamEnv
+from zacl.envs.base import TeamEnv, where_batch
 
 SAMPLERS = ("buffer", "uniform", "gmm", "goalgan")
-
-
-def _where_batch(cond, a, b):
-    """``where`` over pytrees whose leaves have the batch on axis 0 and ``cond`` is (B,)."""
-    return jax.tree.map(
-        lambda x, y: jnp.where(cond.reshape(cond.shape + (1,) * (x.ndim - 1)), x, y), a, b
-    )
 
 
 def _flat(tree):
@@ -115,7 +108,7 @@ class Curriculum:
         k_def, k_prop, k_use = jax.random.split(key, 3)
         default = self.default_starts(k_def)
         use = (jax.random.uniform(k_use, (self.B,)) < self.cfg.p_exp) & available
-        return _where_batch(use, proposals(k_prop), default), use
+        return where_batch(use, proposals(k_prop), default), use
 
 
 class NoCurriculum(Curriculum):
@@ -168,7 +161,7 @@ class BufferCurriculum(Curriculum):
         idx = cbuf.sample_indices(buffer, k_idx, self.B, self.cfg.score_floor)
         from_buf = jax.tree.map(lambda x: x[idx], buffer.states)
         use = (jax.random.uniform(k_use, (self.B,)) < self.cfg.p_exp) & (buffer.size > 0)
-        return _where_batch(use, from_buf, default), use
+        return where_batch(use, from_buf, default), use
 
     def update(self, buf, key, iteration, visited, critique):
         cfg, env = self.cfg, self.env
@@ -325,10 +318,12 @@ class GMMCurriculum(_WindowCurriculum):
         k_win, k_fit, k_val = jax.random.split(key, 3)
         win, metrics = self.update_window(state["window"], k_win, iteration, visited, critique)
         w = jnp.where(win.valid, jnp.maximum(win.scores, 0.0) + cfg.score_floor, 0.0)
-        fresh = cgmm.fit(k_fit, win.vecs, cfg.gmm_components, 4 * cfg.gmm_iters, w, win.valid)
-        warm = cgmm.fit(k_fit, win.vecs, cfg.gmm_components, cfg.gmm_iters, w, win.valid,
-                        init=state["model"])
-        model = jax.tree.map(lambda a, b: jnp.where(state["fitted"], a, b), warm, fresh)
+        model = jax.lax.cond(  # the first fit from scratch, later ones warm-started
+            state["fitted"],
+            lambda: cgmm.fit(k_fit, win.vecs, cfg.gmm_components, cfg.gmm_iters, w, win.valid,
+                             init=state["model"]),
+            lambda: cgmm.fit(k_fit, win.vecs, cfg.gmm_components, 4 * cfg.gmm_iters, w,
+                             win.valid))
         model = cgmm.with_scores(model, win.vecs, win.scores, win.valid)
         probs = cgmm.component_probs(model, cfg.gmm_uniform)
         metrics["buffer/gmm_top_share"] = jnp.max(probs)

@@ -240,3 +240,11 @@ def typed_kwargs(config_cls, kwargs: dict, what: str) -> dict:
             raise ValueError(f"{what} parameter {key} must be {want.__name__}, got {value!r}")
         out[key] = value
     return out
+
+
+def where_batch(cond, a, b):
+    """``where`` over two batches of env states (pytrees whose leaves have the batch on
+    axis 0): per batch entry ``a`` where ``cond`` (B,) holds, else ``b``."""
+    return jax.tree.map(
+        lambda x, y: jnp.where(cond.reshape(cond.shape + (1,) * (x.ndim - 1)), x, y), a, b
+    )

@@ -34,7 +34,7 @@ import optax
 from flax import struct
 
 from zacl.config import ConfigError, TrainConfig
-from zacl.envs.base import TeamEnv
+from zacl.envs.base import TeamEnv, where_batch
 from zacl.learner.gae import gae, td_errors
 from zacl.learner.value_norm import ValueNorm
 from zacl.networks import Actor, CriticEnsemble
@@ -79,13 +79,6 @@ class Transition(NamedTuple):
     truncated: jax.Array
     final_glob: jax.Array
     state: Any
-
-
-def _where_batch(cond, a, b):
-    """``where`` over pytrees whose leaves have the batch on axis 0 and ``cond`` is (B,)."""
-    return jax.tree.map(
-        lambda x, y: jnp.where(cond.reshape(cond.shape + (1,) * (x.ndim - 1)), x, y), a, b
-    )
 
 
 class Layout(NamedTuple):
@@ -266,7 +259,7 @@ class Learner:
         # after the last update (Alg. 1: s_0 ~ Q, then roll out, train, update Q).
         k0, key = jax.random.split(key)
         resets, used = starts(k0)
-        env_state = _where_batch(ts.fresh, resets, ts.env_state)
+        env_state = where_batch(ts.fresh, resets, ts.env_state)
         obs = jnp.where(ts.fresh[:, None, None], jax.vmap(env.observe)(env_state), ts.obs)
         fresh_f = ts.fresh.astype(jnp.float32)
         stats0 = {"ret_env": jnp.zeros((self.B, 2)), "eps_env": jnp.zeros((self.B,)),

@@ -429,10 +429,8 @@ class HideAndSeek(TeamEnv):
                 oang = jnp.arctan2(s, c) / jnp.asarray(self._angle_sym)
                 read((no if not cfg.hider_frozen else 0) + 2 * no)  # locks and holds
         objs = jnp.clip(objs, ph.LO + rm, ph.HI - rm)
-        has_door = cfg.door or cfg.state_features == "positions"
-        door = read(2) if has_door else self._sample_door(key)
-        if has_door and not cfg.door:
-            door = self._sample_door(key)  # no door: the stored value means nothing
+        stored = read(2) if cfg.door or cfg.state_features == "positions" else None
+        door = stored if cfg.door else self._sample_door(key)  # no door: nothing to read
         return self.place(agents, angle, objs, oang, door)
 
     def easy_initial_state(self, key):
