@@ -20,6 +20,16 @@ def test_bench_reports_every_figure():
     text = format_bench(r)
     assert "batch  4096" in text and "zacl / mappo" in text and "1000 envs" in text
     assert any("compiled" in m for m in seen)  # progress while it measures
+    # a one-step game has no chunks of 10 steps: said, not silently left out
+    assert "recurrent network not timed: mlp_lstm" in text
+
+
+def test_bench_times_the_recurrent_network():
+    from zacl.bench import train_steps_per_second
+
+    r = train_steps_per_second("memory-cue", "mappo", iters=1, repeats=1, network="mlp_lstm",
+                               epochs=1)
+    assert r["sps"] > 0 and r["steps_per_call"] == 64 * 20
 
 
 def test_bench_device_split_is_checked():

@@ -239,9 +239,10 @@ def test_rollout_shapes(name):
     for leaf in _leaves(traj):
         if np.issubdtype(leaf.dtype, np.floating):
             assert np.all(np.isfinite(leaf))
-    # the batch really holds different environments
+    # the batch really holds different environments (not every one like the first: a game
+    # with few initial states, memory-cue's two cues, may repeat one in a pair)
     sv0 = traj["state_vector"][:, 0]
-    assert _single_start(name) or not np.allclose(sv0[0], sv0[1])
+    assert _single_start(name) or not np.allclose(sv0, sv0[:1])
 
 
 def test_rewards_zero_sum_every_step(name):

@@ -166,12 +166,12 @@ def test_rnad_transform_is_zero_sum_and_vanishes_at_the_regulariser():
     obs = jnp.broadcast_to(env.observe(env.sample_initial_state(None)), (8, 2, 2))
     actions, _, logits = tr.act(ts.actor_params, jax.random.PRNGKey(1), obs)
     # the regularisation policy is the initial policy: no transform yet
-    np.testing.assert_allclose(rnad.reward_terms(tr, ts, obs, actions, logits), 0, atol=1e-6)
+    np.testing.assert_allclose(rnad.reward_terms(tr, ts, obs, actions, logits)[0], 0, atol=1e-6)
     # move team 0's policy away: its reward drops by eta * log(pi / pi_reg), team 1 gains it
     new0 = _biased(ts.actor_params[0], 2)
     ts2 = ts.replace(actor_params=(new0, ts.actor_params[1]), iteration=jnp.int32(49))
     actions, _, logits = tr.act(ts2.actor_params, jax.random.PRNGKey(1), obs)
-    terms = np.asarray(rnad.reward_terms(tr, ts2, obs, actions, logits))
+    terms = np.asarray(rnad.reward_terms(tr, ts2, obs, actions, logits)[0])
     np.testing.assert_allclose(terms.sum(axis=1), 0, atol=1e-6)
     lp = jax.nn.log_softmax(tr.actors[0].logits(new0, obs[:, :1]))[:, 0]
     lr = jax.nn.log_softmax(tr.actors[0].logits(ts.actor_params[0], obs[:, :1]))[:, 0]

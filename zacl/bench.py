@@ -18,6 +18,10 @@
   core count), raw env steps/s at the largest batch split over them:
   one JAX process gets about one core's worth of speed on small per-step work, so this is
   how a benchmark (or a run with ``--set devices``) uses a laptop's cores.
+- Training env steps/s of ``zacl`` with the recurrent counterpart of the env's network
+  (``mlp_lstm`` / ``attention_lstm``, PPO on chunks of ``chunk_len`` steps), beside the
+  feed-forward figure (skipped, with a note, where ``chunk_len`` does not divide the
+  rollout).
 - Peak resident memory of the process.
 
 These are measurements, not tests: nothing here asserts a speed.
@@ -94,16 +98,18 @@ def _env_run(env, batch: int, steps: int, fresh_resets: bool):
 
 
 def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2,
-                           log=None):
+                           log=None, **overrides):
+    """Training env steps/s of ``algo`` with the env's defaults (and ``overrides``)."""
     env = make(env_name)
-    tr = Trainer(env, TrainConfig.for_env(env_name, algo))
+    tr = Trainer(env, TrainConfig.for_env(env_name, algo, **overrides))
     ts = tr.init(jax.random.PRNGKey(0))
     fn = jax.jit(lambda s: tr.iterate_many(s, iters))
     t = time.perf_counter()
     compiled = fn.lower(ts).compile()
     compile_s = time.perf_counter() - t
     if log:
-        log(f"  {algo}: compiled in {compile_s:.1f} s; timing {iters} iteration(s) per call")
+        name = algo + (f" ({overrides['network']})" if "network" in overrides else "")
+        log(f"  {name}: compiled in {compile_s:.1f} s; timing {iters} iteration(s) per call")
     ts, _ = compiled(ts)  # warm-up: fills the buffer, so ZACL's cost is the full-buffer cost
     dt = _best_time(compiled, (ts,), repeats)
     return {"sps": iters * tr.steps_per_iteration / dt, "compile_s": compile_s,
@@ -148,6 +154,20 @@ def run_bench(env_name: str = "predator-prey", quick: bool = False, log=None,
         out["train"][algo]["env_share"] = out["train"][algo]["sps"] / smallest
         log(f"  {algo} training env steps/s: {out['train'][algo]['sps']:,.0f}")
     out["zacl_over_mappo"] = out["train"]["zacl"]["sps"] / out["train"]["mappo"]["sps"]
+    # the recurrent counterpart of the env's network (mlp -> mlp_lstm, attention ->
+    # attention_lstm), trained on chunks of chunk_len steps
+    rnn = c.network if c.network.endswith("_lstm") else f"{c.network}_lstm"
+    T = c.rollout_len or env.horizon
+    if T % c.chunk_len == 0:
+        r = train_steps_per_second(env_name, "zacl", iters=iters,
+                                   repeats=1 if quick or iters < 10 else 2, log=log, network=rnn)
+        r["env_share"] = r["sps"] / smallest
+        out["train"][f"zacl+{rnn}"] = r
+        out["recurrent_over_feedforward"] = r["sps"] / out["train"]["zacl"]["sps"]
+        log(f"  zacl ({rnn}) training env steps/s: {r['sps']:,.0f}")
+    else:
+        out["recurrent_skipped"] = (f"{rnn}: chunk_len {c.chunk_len} does not divide the "
+                                    f"rollout length {T}")
     out["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     return out
 
@@ -169,6 +189,11 @@ def format_bench(r: dict) -> str:
         lines.append(f"  {algo:<6} {t['sps']:10,.0f}   (compile {t['compile_s']:.1f} s; env "
                      f"stepping ~{100 * t['env_share']:.1f}% of the time)")
     lines.append(f"  zacl / mappo throughput: {r['zacl_over_mappo']:.2f}")
+    if "recurrent_over_feedforward" in r:
+        lines.append(f"  recurrent / feed-forward zacl throughput: "
+                     f"{r['recurrent_over_feedforward']:.2f}")
+    elif "recurrent_skipped" in r:
+        lines.append(f"  recurrent network not timed: {r['recurrent_skipped']}")
     lines.append(f"peak memory (RSS): {r['peak_rss_gb']:.2f} GB")
     return "\n".join(lines)
 

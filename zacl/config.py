@@ -50,10 +50,16 @@ class TrainConfig:
     epochs: int = 4
     minibatches: int = 2
     hidden: tuple = (64, 64)
-    network: str = "mlp"  # mlp | attention (entity attention; the env needs entity_layout)
+    # mlp | attention (entity attention; the env needs entity_layout) | mlp_lstm |
+    # attention_lstm (the same trunks followed by an LSTM; zacl.networks.recurrent)
+    network: str = "mlp"
     embed: int = 128  # attention: entity embedding size
     heads: int = 4  # attention: heads
     attn_blocks: int = 1  # attention: residual self-attention blocks
+    lstm_size: int = 0  # *_lstm: LSTM units; 0 = the last hidden layer's size
+    chunk_len: int = 10  # *_lstm: PPO backpropagates through chunks of this many steps
+    # exploitability: the frozen team's network when it differs from ``network`` ("" = same)
+    frozen_network: str = ""
     ensemble: int = 0  # critics per team; 0 = by algo (zacl 3, mappo 1)
     ensemble_targets: str = "own"  # own (each member's own GAE return) | shared (the mean's)
     # ZACL curriculum (paper Table 2, SPEC 2)
@@ -140,6 +146,10 @@ class TrainConfig:
         return cls(**d)
 
 
+#: the actor networks (``--set network``); those ending in ``_lstm`` are recurrent
+NETWORKS = ("mlp", "attention", "mlp_lstm", "attention_lstm")
+
+
 #: for config keys added after zacl 0.1, the value that behaves as 0.1 did (runs saved
 #: without the key resume as they were trained)
 LEGACY_DEFAULTS = {"ensemble_targets": "shared"}
@@ -165,10 +175,16 @@ KEY_HELP = {
     "epochs": "PPO epochs per iteration",
     "minibatches": "minibatches per epoch (>= 2 so critics see different splits)",
     "hidden": "MLP hidden sizes, e.g. 64,64 (attention: the layers after pooling)",
-    "network": "mlp | attention (entity encoders + self-attention + pooling)",
+    "network": "mlp | attention (entity encoders + self-attention + pooling) | mlp_lstm | "
+               "attention_lstm (the same followed by an LSTM, trained on chunks)",
     "embed": "attention: entity embedding size",
     "heads": "attention: number of heads (must divide embed)",
     "attn_blocks": "attention: residual self-attention blocks",
+    "lstm_size": "mlp_lstm / attention_lstm: LSTM units (0 = the last hidden layer's size)",
+    "chunk_len": "mlp_lstm / attention_lstm: PPO's chunks of timesteps (must divide "
+                 "rollout_len)",
+    "frozen_network": "best responses: the frozen team's network if not network's "
+                      "(set by zacl exploit from the frozen run)",
     "ensemble": "critics per team (0 = 3 with the variance curriculum, else 1)",
     "ensemble_targets": "critic targets: own (each member regresses on the GAE return "
                         "bootstrapped on its own value; default) | shared (every member on "
@@ -481,8 +497,16 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.prior_states < 0:
         raise ConfigError("--set prior_states", f"must be >= 0, got {cfg.prior_states}")
     _check_sampler(cfg)
-    if cfg.network not in ("mlp", "attention"):
-        raise ConfigError("--set network", f"must be mlp or attention, got {cfg.network!r}")
+    if cfg.network not in NETWORKS:
+        raise ConfigError("--set network", f"must be one of {', '.join(NETWORKS)}, got "
+                          f"{cfg.network!r}")
+    if cfg.frozen_network not in ("",) + NETWORKS:
+        raise ConfigError("--set frozen_network", f"must be empty or one of "
+                          f"{', '.join(NETWORKS)}, got {cfg.frozen_network!r}")
+    for name in ("lstm_size", "chunk_len"):
+        if getattr(cfg, name) < (0 if name == "lstm_size" else 1):
+            raise ConfigError(f"--set {name}", f"must be >= {0 if name == 'lstm_size' else 1}, "
+                              f"got {getattr(cfg, name)}")
     _check_attention(cfg)
     if cfg.pool_kind not in ("ring", "reservoir"):
         raise ConfigError("--set pool_kind", f"must be ring or reservoir, got {cfg.pool_kind!r}")

@@ -739,7 +739,7 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
         writer = _writer(run.out, wandb_project, record)
         try:
             if progress:
-                slow = run.cfg.network == "attention"
+                slow = run.cfg.network.startswith("attention")
                 log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; first "
                     f"call, this can take {'several minutes' if slow else 'a minute'})")
             try:

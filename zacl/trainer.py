@@ -40,7 +40,11 @@ class Trainer:
         if T * cfg.num_envs < cfg.minibatches:
             raise ConfigError("--set minibatches", f"num_envs * rollout_len = "
                               f"{T * cfg.num_envs} must be >= minibatches = {cfg.minibatches}")
-        actors = [make_actor(env, n, cfg) for n in env.team_sizes]
+        # a best response's frozen team keeps the network it was trained with
+        nets = [cfg.frozen_network if frozen is not None and i == frozen[0] else None
+                for i in range(2)]
+        actors = [make_actor(env, n, cfg, net or None)
+                  for n, net in zip(env.team_sizes, nets, strict=True)]
         self.league = Scheme(env, cfg, actors, tuple(env.action_dims), frozen)
         lg = self.league
         self.learner = Learner(env, cfg, Layout(lg.lat, lg.opp, lg.ngroups, lg.learning),
@@ -82,6 +86,8 @@ class Trainer:
             key=keys[4],
             iteration=jnp.zeros((), jnp.int32),
             extra_steps=jnp.zeros((), jnp.int32),
+            hidden={"actors": self.learner.initial_hidden(),
+                    "reward": self.league.reward_carry(self.B)},
             **self.league.init(nets["actor_params"]),
         )
 
@@ -90,8 +96,9 @@ class Trainer:
         key, k_roll, k_upd, k_cur, k_opp = jax.random.split(ts.key, 5)
         # 1. roll out: starts from the curriculum, opponents from the scheme
         opp_idx = self.league.sample_opponents(ts, k_opp)
-        (env_state, obs, ep_ret, fresh), traj, stats = self.rollout(ts, k_roll, opp_idx)
-        ts = ts.replace(env_state=env_state, obs=obs, ep_return=ep_ret, fresh=fresh, key=key)
+        (env_state, obs, ep_ret, fresh, hidden), traj, stats = self.rollout(ts, k_roll, opp_idx)
+        ts = ts.replace(env_state=env_state, obs=obs, ep_return=ep_ret, fresh=fresh,
+                        hidden=hidden, key=key)
         # 2. learn
         before = ts
         ts, metrics, errors = self.learner.update(ts, traj, k_upd, self.curriculum.errors)

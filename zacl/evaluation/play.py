@@ -19,15 +19,16 @@ def make_play(trainer, episodes: int):
 
     env = trainer.env
 
-    def act(key, actor_params, use_policy, obs):
-        out = []
+    def act(key, actor_params, use_policy, obs, hidden, start):
+        out, new = [], []
         for i, sl in enumerate(env.team_slices):
             k1, k2 = jax.random.split(jax.random.fold_in(key, i))
-            logits = trainer.actors[i].logits(actor_params[i], obs[:, sl])
+            h, logits = trainer.actors[i].step(actor_params[i], hidden[i], obs[:, sl], start)
             pol = sample_heads(k1, logits, trainer.dims)
             rnd = jax.vmap(env.random_actions)(jax.random.split(k2, obs.shape[0]))[:, sl]
             out.append(jnp.where(use_policy[i], pol, rnd))
-        return jnp.concatenate(out, axis=1)
+            new.append(h)
+        return jnp.concatenate(out, axis=1), tuple(new)
 
     def play(key, actor_params, use_policy):
         k0, key = jax.random.split(key)
@@ -35,20 +36,28 @@ def make_play(trainer, episodes: int):
         obs = jax.vmap(env.observe)(state)
 
         def step(carry, k):
-            state, obs, ret, alive = carry
+            state, obs, ret, alive, hidden, start = carry
             ka, ke = jax.random.split(k)
-            a = act(ka, actor_params, use_policy, obs)
+            a, hidden = act(ka, actor_params, use_policy, obs, hidden, start)
             nxt, r, term, trunc, _ = jax.vmap(env.step_env)(
                 jax.random.split(ke, episodes), state, a)
             ret = ret + r * alive[:, None]
             alive = alive * (1.0 - (term | trunc).astype(jnp.float32))
-            return (nxt, jax.vmap(env.observe)(nxt), ret, alive), None
+            return (nxt, jax.vmap(env.observe)(nxt), ret, alive, hidden, start & False), None
 
-        init = (state, obs, jnp.zeros((episodes, 2)), jnp.ones((episodes,)))
-        (_, _, ret, _), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
+        init = (state, obs, jnp.zeros((episodes, 2)), jnp.ones((episodes,)),
+                _zero_hidden(trainer, (episodes,)), jnp.ones((episodes,), bool))
+        (_, _, ret, _, _, _), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
         return ret
 
     return jax.jit(play)
+
+
+def _zero_hidden(trainer, batch):
+    """Per team its actor's zero carry for episodes of shape ``batch`` (``()`` if it is
+    feed-forward)."""
+    return tuple(a.initial_carry(tuple(batch) + (n,))
+                 for a, n in zip(trainer.actors, trainer.env.team_sizes, strict=True))
 
 
 def versus_random(trainer, actor_params, key, episodes: int = 1000, play=None) -> dict:
@@ -85,21 +94,24 @@ def _episode_fn(trainer, with_stats: bool = False):
         state = env.sample_initial_state(k0)
 
         def step(carry, k):
-            state, ret, alive, last = carry
+            state, ret, alive, last, hidden, start = carry
             ka, ke = jax.random.split(k)
             obs = env.observe(state)
-            acts = []
+            acts, new = [], []
             for i, (p, sl) in enumerate(zip((p0, p1), env.team_slices, strict=True)):
-                logits = trainer.actors[i].logits(p, obs[sl])
+                h, logits = trainer.actors[i].step(p, hidden[i], obs[sl], start)
                 acts.append(sample_heads(jax.random.fold_in(ka, i), logits, trainer.dims))
+                new.append(h)
             nxt, r, term, trunc, info = env.step_env(ke, state, jnp.concatenate(acts, axis=0))
             ret = ret + r * alive
             ending = alive * (term | trunc).astype(jnp.float32)
             last = {n: last[n] + ending * info[n].astype(jnp.float32) for n in names}
-            return (nxt, ret, alive - ending, last), None
+            return (nxt, ret, alive - ending, last, tuple(new), start & False), None
 
-        init = (state, jnp.zeros((2,)), jnp.ones(()), {n: jnp.zeros(()) for n in names})
-        (_, ret, _, last), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
+        init = (state, jnp.zeros((2,)), jnp.ones(()), {n: jnp.zeros(()) for n in names},
+                _zero_hidden(trainer, ()), jnp.ones((), bool))
+        (_, ret, _, last, _, _), _ = jax.lax.scan(step, init,
+                                                  jax.random.split(key, env.horizon))
         return (ret, last) if with_stats else ret
 
     return one
@@ -135,10 +147,11 @@ def play_episode(trainer, actor_params, key, greedy: bool = False, init_state=No
 
     env = trainer.env
 
-    def act(k, obs):
-        acts = []
+    def act(k, obs, hidden, start):
+        acts, new = [], []
         for i, sl in enumerate(env.team_slices):
-            logits = trainer.actors[i].logits(actor_params[i], obs[sl])
+            h, logits = trainer.actors[i].step(actor_params[i], hidden[i], obs[sl], start)
+            new.append(h)
             if greedy:
                 parts = ([logits] if len(trainer.dims) == 1 else
                          jnp.split(logits, np.cumsum(trainer.dims)[:-1], axis=-1))
@@ -146,22 +159,24 @@ def play_episode(trainer, actor_params, key, greedy: bool = False, init_state=No
                 acts.append(a[0] if len(a) == 1 else jnp.stack(a, axis=-1))
             else:
                 acts.append(sample_heads(jax.random.fold_in(k, i), logits, trainer.dims))
-        return jnp.concatenate(acts, axis=0)
+        return jnp.concatenate(acts, axis=0), tuple(new)
 
     def step(carry, k):
-        state, alive = carry
+        state, alive, hidden, start = carry
         ka, ke = jax.random.split(k)
-        nxt, r, term, trunc, info = env.step_env(ke, state, act(ka, env.observe(state)))
+        a, hidden = act(ka, env.observe(state), hidden, start)
+        nxt, r, term, trunc, info = env.step_env(ke, state, a)
         nxt = jax.tree.map(lambda a, b: jnp.where(alive, a, b), nxt, state)
         r = r * alive
         alive = alive & ~(term | trunc)
-        return (nxt, alive), (nxt, r, info)
+        return (nxt, alive, hidden, start & False), (nxt, r, info)
 
     @jax.jit
     def run(key, init):
         k0, key = jax.random.split(key)
         s0 = env.sample_initial_state(k0) if init is None else init
-        _, (states, rewards, infos) = jax.lax.scan(step, (s0, jnp.ones((), bool)),
+        init_carry = (s0, jnp.ones((), bool), _zero_hidden(trainer, ()), jnp.ones((), bool))
+        _, (states, rewards, infos) = jax.lax.scan(step, init_carry,
                                                    jax.random.split(key, env.horizon))
         states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), s0, states)
         return states, rewards, infos

@@ -67,6 +67,10 @@ class TrainState:
     rnad: Any = None  # R-NaD regularisation policies, or None
     extra_steps: Any = None  # () int32: samples spent outside rollouts (PSRO payoffs)
     payoff: Any = None  # PSRO: (P, P) team-0 returns of pool slot pairs, or None
+    # recurrent policies' memory: {"actors": per team the carry of all num_envs envs (latest
+    # and pool blocks), "reward": the reward transform's (R-NaD's policies')}; () for
+    # feed-forward networks, so it adds no leaf to their checkpoints
+    hidden: Any = None
 
 
 class Transition(NamedTuple):
@@ -79,6 +83,8 @@ class Transition(NamedTuple):
     truncated: jax.Array
     final_glob: jax.Array
     state: Any
+    start: Any = None  # (B,) bool: the step's obs is the first of an episode
+    hidden: Any = None  # per team the actor's carry before the step (() if feed-forward)
 
 
 class Layout(NamedTuple):
@@ -108,17 +114,29 @@ class Critique(NamedTuple):
     before: Any = None
 
 
-def make_actor(env: TeamEnv, n_agents: int, cfg: TrainConfig):
-    """The actor network of one team of ``n_agents`` for ``env`` and ``cfg``."""
+def make_actor(env: TeamEnv, n_agents: int, cfg: TrainConfig, network: str | None = None):
+    """The actor network of one team of ``n_agents`` for ``env`` and ``cfg`` (``network``:
+    this one instead of ``cfg.network``)."""
+    network = network or cfg.network
     dims = tuple(env.action_dims)
     out = dims[0] if len(dims) == 1 else dims
-    if cfg.network == "attention":
-        from zacl.networks import EntityActor
-
+    layout = None
+    if network.startswith("attention"):
         layout = getattr(env, "entity_layout", None)
         if layout is None:
             raise ConfigError("--set network", f"{env.name} declares no entity_layout for the "
-                              "attention network (use network=mlp)")
+                              f"attention network (use network=mlp"
+                              f"{'_lstm' if network.endswith('_lstm') else ''})")
+    if network.endswith("_lstm"):
+        from zacl.networks.recurrent import RecurrentActor
+
+        return RecurrentActor(env.obs_dim, n_agents, out, cfg.hidden,
+                              cfg.lstm_size or cfg.hidden[-1], trunk=network[:-5],
+                              layout=layout, embed=cfg.embed, heads=cfg.heads,
+                              blocks=cfg.attn_blocks)
+    if network == "attention":
+        from zacl.networks import EntityActor
+
         return EntityActor(env.obs_dim, n_agents, out, cfg.hidden, layout, embed=cfg.embed,
                            heads=cfg.heads, blocks=cfg.attn_blocks)
     return Actor(env.obs_dim, n_agents, out, cfg.hidden)
@@ -129,7 +147,7 @@ def make_critic(env: TeamEnv, cfg: TrainConfig):
     attention network it reads the env's ``global_layout`` (an MLP if there is none)."""
     m = cfg.resolved().ensemble
     layout = getattr(env, "global_layout", None)
-    if cfg.network == "attention" and layout is not None:
+    if cfg.network.startswith("attention") and layout is not None:
         from zacl.networks import EntityCriticEnsemble
 
         return EntityCriticEnsemble(env.global_dim, m, cfg.hidden, layout, embed=cfg.embed,
@@ -163,6 +181,20 @@ class Learner:
                               f"samples per iteration, fewer than minibatches = "
                               f"{cfg.minibatches}")
         self.mb_size = self.n_team // cfg.minibatches
+        # Recurrent actors learn from chunks of chunk_len steps (their carry at the chunk's
+        # first step, stored by the rollout); critics stay feed-forward on single states.
+        self.recurrent = any(self.actors[i].recurrent for i in self.learning)
+        if self.recurrent:
+            if self.T % cfg.chunk_len:
+                raise ConfigError("--set chunk_len", f"must divide the rollout length "
+                                  f"{self.T} (rollout_len, or the env's horizon), got "
+                                  f"{cfg.chunk_len}")
+            self.n_chunks = self.n_team // cfg.chunk_len
+            if self.n_chunks < cfg.minibatches:
+                raise ConfigError("--set minibatches", f"each team learns from "
+                                  f"{self.n_chunks} chunks of {cfg.chunk_len} steps per "
+                                  f"iteration, fewer than minibatches = {cfg.minibatches}")
+            self.chunk_mb = self.n_chunks // cfg.minibatches
 
     # ---- initialisation -----------------------------------------------------------------
     def init(self, key_actors, key_critics) -> dict:
@@ -178,52 +210,79 @@ class Learner:
                 "vnorm": (ValueNorm.create(), ValueNorm.create())}
 
     # ---- acting ---------------------------------------------------------------------------
-    def team_logits(self, i, params, opp_params, obs):
-        """Team ``i``'s logits on ``obs`` (B, num_agents, obs_dim): its latest ``params`` on
+    def initial_hidden(self):
+        """Per team the actors' zero carry for the ``B`` envs (``()`` if feed-forward)."""
+        return tuple(a.initial_carry((self.B, n))
+                     for a, n in zip(self.actors, self.env.team_sizes, strict=True))
+
+    def team_step(self, i, params, opp_params, carry, obs, start):
+        """Team ``i``'s step on ``obs`` (B, num_agents, obs_dim): its latest ``params`` on
         its latest block, the group-wise pool policies ``opp_params`` (leading axis
-        ``ngroups[i]``) on its pool block."""
+        ``ngroups[i]``) on its pool block; ``carry``: the team's carry of the B envs,
+        ``start`` (B,): where an episode starts (the carry is reset there). Returns the new
+        carry and the logits."""
         obs_t = obs[:, self.env.team_slices[i]]
         actor = self.actors[i]
+        take = lambda c, s: jax.tree.map(lambda x: x[s], c)  # noqa: E731
         parts = []
         if self.lat[i] is not None:
-            parts.append((self.lat[i].start, actor.logits(params, obs_t[self.lat[i]])))
+            blk = self.lat[i]
+            parts.append((blk.start,) + actor.step(params, take(carry, blk), obs_t[blk],
+                                                   start[blk]))
         if self.opp[i] is not None:
-            o = obs_t[self.opp[i]]
-            g = self.ngroups[i]
-            o = o.reshape((g, o.shape[0] // g) + o.shape[1:])
-            lo = jax.vmap(actor.logits)(opp_params, o)
-            parts.append((self.opp[i].start, lo.reshape((-1,) + lo.shape[2:])))
+            blk, g = self.opp[i], self.ngroups[i]
+            grp = lambda x: x.reshape((g, x.shape[0] // g) + x.shape[1:])  # noqa: E731
+            flat = lambda x: x.reshape((-1,) + x.shape[2:])  # noqa: E731
+            c, lo = jax.vmap(actor.step)(opp_params, jax.tree.map(grp, take(carry, blk)),
+                                         grp(obs_t[blk]), grp(start[blk]))
+            parts.append((blk.start, jax.tree.map(flat, c), flat(lo)))
         parts.sort(key=lambda p: p[0])
-        return parts[0][1] if len(parts) == 1 else jnp.concatenate([p[1] for p in parts])
+        if len(parts) == 1:
+            return parts[0][1], parts[0][2]
+        cat = lambda *xs: jnp.concatenate(xs)  # noqa: E731
+        return (jax.tree.map(cat, *[p[1] for p in parts]),
+                jnp.concatenate([p[2] for p in parts]))
 
-    def act(self, actor_params, key, obs, opp_params=(None, None)):
-        """Sample actions for all agents: obs (B, num_agents, obs_dim) -> actions, logp, and
-        per team the logits (for R-NaD's transform)."""
-        acts, logps, logits_all = [], [], []
+    def act_step(self, actor_params, key, obs, opp_params, hidden, start):
+        """Sample actions for all agents: obs (B, num_agents, obs_dim) -> actions, logp, per
+        team the logits (for R-NaD's transform) and the teams' new carries."""
+        acts, logps, logits_all, carries = [], [], [], []
         for i in range(2):
-            logits = self.team_logits(i, actor_params[i], opp_params[i], obs)
+            c, logits = self.team_step(i, actor_params[i], opp_params[i], hidden[i], obs,
+                                       start)
             a = sample_heads(jax.random.fold_in(key, i), logits, self.dims)
             lp, _ = logp_heads(logits, a, self.dims)
             acts.append(a)
             logps.append(lp)
             logits_all.append(logits)
-        return jnp.concatenate(acts, axis=1), jnp.concatenate(logps, axis=1), logits_all
+            carries.append(c)
+        return (jnp.concatenate(acts, axis=1), jnp.concatenate(logps, axis=1), logits_all,
+                tuple(carries))
+
+    def act(self, actor_params, key, obs, opp_params=(None, None)):
+        """:meth:`act_step` for feed-forward actors: actions, logp and per team the logits."""
+        start = jnp.zeros(obs.shape[:1], bool)
+        return self.act_step(actor_params, key, obs, opp_params, self.initial_hidden(),
+                             start)[:3]
 
     def rollout(self, ts: TrainState, key, starts, opp_params=(None, None), reward_fn=None):
         """``T`` steps of the ``B`` envs. ``starts(key) -> (states (B, ...), used (B,))``:
         one candidate episode start per env and whether it came from the curriculum;
         ``opp_params``: per team the pool policies its pool block plays (or None);
-        ``reward_fn(obs, actions, logits) -> (B, 2)``: added to the reward the learner sees
-        (or None)."""
+        ``reward_fn(obs, actions, logits, carry, start) -> ((B, 2), carry)``: added to the
+        reward the learner sees (or None), its carry starting from ``ts.hidden["reward"]``.
+        Returns ``(env_state, obs, ep_return, fresh, hidden)``, the trajectory and the
+        rollout's statistics."""
         env = self.env
         vstep = jax.vmap(env.step)
         vglob = jax.vmap(env.global_state)
 
         def step(carry, xs):
-            env_state, obs, ep_ret, stats = carry
+            env_state, obs, ep_ret, stats, hidden, start = carry
             k, t = xs
             k_act, k_reset, k_env = jax.random.split(k, 3)
-            actions, logp, logits = self.act(ts.actor_params, k_act, obs, opp_params)
+            actions, logp, logits, actors_h = self.act_step(ts.actor_params, k_act, obs,
+                                                            opp_params, hidden["actors"], start)
             resets, used = starts(k_reset)
             res = vstep(jax.random.split(k_env, self.B), env_state, actions, resets)
             done = res.terminated | res.truncated
@@ -245,12 +304,15 @@ class Learner:
                                         stats["ep_info"], ep_info),
             }
             ep_ret = jnp.where(done[:, None], 0.0, ep_ret)
-            reward = res.reward
+            reward, reward_h = res.reward, hidden["reward"]
             if reward_fn is not None:
-                reward = reward + reward_fn(obs, actions, logits)
+                terms, reward_h = reward_fn(obs, actions, logits, reward_h, start)
+                reward = reward + terms
             tr = Transition(obs, vglob(env_state), actions, logp, reward, res.terminated,
-                            res.truncated, res.final_global, env_state)
-            return (res.state, res.obs, ep_ret, stats), tr
+                            res.truncated, res.final_global, env_state, start,
+                            hidden["actors"])
+            hidden = {"actors": actors_h, "reward": reward_h}
+            return (res.state, res.obs, ep_ret, stats, hidden, done), tr
 
         info_spec = jax.eval_shape(
             lambda s, a: env.step_env(jax.random.PRNGKey(0), s, a)[4],
@@ -266,12 +328,12 @@ class Learner:
                   "starts": jnp.sum(fresh_f), "from_buffer": jnp.sum(fresh_f * used),
                   "info": {k: jnp.zeros(()) for k in info_spec if not k.startswith("ep/")},
                   "ep_info": {k: jnp.zeros(()) for k in info_spec if k.startswith("ep/")}}
-        carry0 = (env_state, obs, ts.ep_return, stats0)
-        (env_state, obs, ep_ret, stats), traj = jax.lax.scan(
+        carry0 = (env_state, obs, ts.ep_return, stats0, ts.hidden, ts.fresh)
+        (env_state, obs, ep_ret, stats, hidden, _), traj = jax.lax.scan(
             step, carry0, (jax.random.split(key, self.T), jnp.arange(self.T)))
         stats["info"] = jax.tree.map(lambda x: x / self.T, stats["info"])
         fresh = traj.terminated[-1] | traj.truncated[-1]
-        return (env_state, obs, ep_ret, fresh), traj, stats
+        return (env_state, obs, ep_ret, fresh, hidden), traj, stats
 
     # ---- learning -------------------------------------------------------------------------
     def entropy_coef(self, iteration):
@@ -283,11 +345,19 @@ class Learner:
         frac = jnp.minimum(iteration.astype(jnp.float32) / cfg.entropy_anneal_iters, 1.0)
         return cfg.entropy_coef + frac * (cfg.entropy_final - cfg.entropy_coef)
 
-    def _actor_loss(self, i, params, obs, actions, old_logp, adv, ent_coef):
+    def _actor_loss(self, i, params, obs, actions, old_logp, adv, ent_coef, seq=None):
+        """Clipped PPO on samples (obs (mb, n_agents, obs_dim)) or, for a recurrent actor,
+        on chunks (obs (mb, L, n_agents, obs_dim); ``seq = (carry, start)``: each chunk's
+        carry at its first step and its episode starts (mb, L))."""
         cfg = self.cfg
-        logp, ent = logp_heads(self.actors[i].logits(params, obs), actions, self.dims)
+        if seq is None:
+            logits = self.actors[i].logits(params, obs)
+        else:
+            sw = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  (time first for the scan)
+            logits = sw(self.actors[i].unroll(params, seq[0], sw(obs), sw(seq[1])))
+        logp, ent = logp_heads(logits, actions, self.dims)
         ratio = jnp.exp(logp - old_logp)
-        adv = adv[:, None]
+        adv = adv[..., None]
         surr = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
         entropy = ent.mean()
         loss = -surr.mean() - ent_coef * entropy
@@ -315,9 +385,10 @@ class Learner:
         total, aux = 0.0, {}
         for k, i in enumerate(self.learning):
             name = self.env.team_names[i]
+            seq = (batch["h0"][k], batch["start"][k]) if self.recurrent else None
             la, a_aux = self._actor_loss(i, actor_params[k], batch["obs"][k],
                                          batch["actions"][k], batch["logp"][k], batch["adv"][k],
-                                         batch["ent_coef"])
+                                         batch["ent_coef"], seq)
             # Members unrolled: m plain matmuls run faster on CPU than one batched matmul.
             lc = jnp.stack([
                 self._critic_loss(jax.tree.map(lambda x, j=j: x[j], critic_params[k]),
@@ -365,6 +436,15 @@ class Learner:
         flat = lambda x: x.reshape((n,) + x.shape[2:])  # noqa: E731
         data = {"obs": [], "actions": [], "logp": [], "adv": [], "target": [], "old_v": [],
                 "glob": []}
+        # what the actors learn from: single samples, or chunks (C * b, L, ...) of L steps
+        actor_view = flat
+        if self.recurrent:
+            L = cfg.chunk_len
+            data.update(h0=[], start=[])
+
+            def actor_view(x):  # (T, b, ...) -> (T // L * b, L, ...), chunk-major
+                x = x.reshape((self.T // L, L) + x.shape[1:]).swapaxes(1, 2)
+                return x.reshape((-1, L) + x.shape[3:])
         vnorms, raw_errors, metrics = list(ts.vnorm), [], {}
         if errors is not None:
             raw_errors = [self._errors(i, ts, traj, errors) for i in range(2)]
@@ -387,12 +467,17 @@ class Learner:
                     r, vj, nvj, term, trunc, cfg.gamma, cfg.gae_lambda)[1])(v_all, nv_all)
             vn = vn.update(ret)
             vnorms[i] = vn
-            data["obs"].append(flat(traj.obs[:, blk, sl]))
-            data["actions"].append(flat(traj.actions[:, blk, sl]))
-            data["logp"].append(flat(traj.logp[:, blk, sl]))
+            data["obs"].append(actor_view(traj.obs[:, blk, sl]))
+            data["actions"].append(actor_view(traj.actions[:, blk, sl]))
+            data["logp"].append(actor_view(traj.logp[:, blk, sl]))
             if cfg.adv_norm:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            data["adv"].append(flat(adv))
+            data["adv"].append(actor_view(adv))
+            if self.recurrent:
+                data["start"].append(actor_view(traj.start[:, blk]))
+                data["h0"].append(jax.tree.map(  # the carry at every chunk's first step
+                    lambda x, blk=blk: x[::L, blk].reshape((-1,) + x.shape[2:]),
+                    traj.hidden[i]))
             tgt = vn.normalize(ret)
             data["target"].append(tgt.reshape(m, n) if tgt.ndim == 3
                                   else jnp.broadcast_to(flat(tgt), (m, n)))
@@ -408,13 +493,24 @@ class Learner:
 
         def epoch(carry, k):
             # Permutation 0 feeds the actors, permutation 1 + j critic member j (all teams).
+            # Recurrent actors draw their own permutation, of chunks.
+            if self.recurrent:
+                k, k_chunks = jax.random.split(k)
+                cmb = self.chunk_mb
+                chunk_idx = jax.random.permutation(k_chunks, self.n_chunks)[: n_mb * cmb]
             perms = jax.vmap(lambda kk: jax.random.permutation(kk, n)[: n_mb * mb])(
                 jax.random.split(k, m + 1)).reshape(m + 1, n_mb, mb).transpose(1, 0, 2)
+            xs = (chunk_idx.reshape(n_mb, cmb), perms) if self.recurrent else perms
 
             def mb_step(carry, idx):
                 params, opt_states = carry
-                ia, ic = idx[0], idx[1:]
-                batch = {key: [x[ia] for x in v] for key, v in data.items()}
+                if self.recurrent:
+                    ia, idx = idx
+                else:
+                    ia = idx[0]
+                ic = idx[1:]
+                batch = {key: [jax.tree.map(lambda y: y[ia], x) for x in v]
+                         for key, v in data.items()}
                 batch["glob"] = [g[ic] for g in globs]  # per team (m, mb, global_dim)
                 batch["target"] = jax.vmap(lambda o, j: o[j])(target, ic)  # (m, mb, L)
                 batch["old_v"] = jax.vmap(lambda o, j: o[j])(old_v, ic)  # (m, mb, L)
@@ -423,7 +519,7 @@ class Learner:
                 params, opt_states = self._apply(params, opt_states, grads)
                 return (params, opt_states), aux
 
-            return jax.lax.scan(mb_step, carry, perms)
+            return jax.lax.scan(mb_step, carry, xs)
 
         pick = lambda t: tuple(t[i] for i in self.learning)  # noqa: E731
         carry = ((pick(ts.actor_params), pick(ts.critic_params)),

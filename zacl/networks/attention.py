@@ -32,7 +32,8 @@ An optional boolean ``mask`` marks the entities an agent can see (``True`` = pre
 masked entities take no part in attention or pooling. The agent itself is always present.
 Without a mask every entity is present.
 
-Not recurrent: there is no LSTM / GRU state, each step is processed on its own.
+These networks are feed-forward; :mod:`zacl.networks.recurrent` puts an LSTM between the
+trunk (``with_head=False``) and the action heads.
 """
 
 from __future__ import annotations
@@ -111,6 +112,7 @@ class EntityNet(nn.Module):
     has_self: bool = True
     self_context: bool = True
     out_scale: float = 1.0
+    with_head: bool = True  # False: return the last dense layer's features (a trunk)
 
     @nn.compact
     def __call__(self, x, extra_self=None, mask=None):
@@ -147,6 +149,8 @@ class EntityNet(nn.Module):
         z = jnp.concatenate([pooled, h[..., 0, :]], axis=-1) if self.has_self else pooled
         for j, units in enumerate(self.hidden):
             z = nn.relu(_dense(units, name=f"dense_{j}")(z))
+        if not self.with_head:
+            return z
         return _dense(self.out, self.out_scale, name="head")(z)
 
 
@@ -210,6 +214,16 @@ class EntityActor:
                              f"{self.obs_dim}")
         ids = jnp.broadcast_to(self._ids, obs.shape[:-1] + (self.n_agents,))
         return self.net.apply(params, obs, ids, mask)
+
+    recurrent = False
+    initial_carry = staticmethod(lambda batch_shape: ())
+
+    def step(self, params, carry, obs, start):
+        """The recurrent interface (:mod:`zacl.networks.recurrent`): no carry."""
+        return carry, self.logits(params, obs)
+
+    def unroll(self, params, carry, obs, start):
+        return self.logits(params, obs)
 
 
 class EntityCriticEnsemble:

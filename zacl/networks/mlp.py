@@ -50,6 +50,19 @@ class Actor:
         ids = jnp.broadcast_to(self._ids, obs.shape[:-1] + (self.n_agents,))
         return self.net.apply(params, jnp.concatenate([obs, ids], axis=-1))
 
+    # The recurrent interface (zacl.networks.recurrent) of a policy without memory: its
+    # carry is empty and every step is the plain forward pass.
+    recurrent = False
+    initial_carry = staticmethod(lambda batch_shape: ())
+
+    def step(self, params, carry, obs, start):
+        """``(carry, obs (..., n_agents, obs_dim), start (...)) -> (carry, logits)``."""
+        return carry, self.logits(params, obs)
+
+    def unroll(self, params, carry, obs, start):
+        """Logits of a sequence ``obs`` (L, ..., n_agents, obs_dim) from ``carry``."""
+        return self.logits(params, obs)
+
 
 class CriticEnsemble:
     """``m`` value networks on the global state, parameters stacked on axis 0."""

@@ -36,22 +36,42 @@ def alpha(iteration, every: int):
     return jnp.minimum(1.0, 2.0 * step / every)
 
 
-def reward_terms(owner, ts, obs, actions, logits):
-    """The reward-transform terms (B, 2) for one step, given the acting ``logits`` per team.
-    ``owner`` has the teams' actor networks (``actors``), action ``dims``, ``env`` and ``cfg``
-    (a :class:`zacl.zerosum.schemes.Scheme`, or the trainer that holds one)."""
+def initial_carry(actors, team_sizes, B: int):
+    """The regularisation policies' memory for ``B`` envs: {"reg", "prev"} per team (empty
+    for feed-forward actors)."""
+    if not any(a.recurrent for a in actors):
+        return ()
+    c = tuple(a.initial_carry((B, n)) for a, n in zip(actors, team_sizes, strict=True))
+    return {"reg": c, "prev": c}
+
+
+def reward_terms(owner, ts, obs, actions, logits, carry=(), start=None):
+    """The reward-transform terms (B, 2) for one step, given the acting ``logits`` per team,
+    and the regularisation policies' new ``carry`` (:func:`initial_carry`; ``start`` (B,)
+    marks episode starts, where it is reset). ``owner`` has the teams' actor networks
+    (``actors``), action ``dims``, ``env`` and ``cfg`` (a
+    :class:`zacl.zerosum.schemes.Scheme`, or the trainer that holds one).
+
+    A recurrent regularisation policy keeps its memory when the schedule replaces it: the
+    new one continues from the carry the old one built (the episode is not replayed)."""
     a = alpha(ts.iteration, owner.cfg.rnad_reg_every)
     eta, dims = owner.cfg.rnad_eta, owner.dims
-    log_ratio = []
+    if start is None:
+        start = jnp.zeros(obs.shape[:1], bool)
+    log_ratio, new = [], {"reg": [], "prev": []}
     for i, sl in enumerate(owner.env.team_slices):
         act = actions[:, sl]
         cur, _ = logp_heads(logits[i], act, dims)
-        reg, _ = logp_heads(owner.actors[i].logits(ts.rnad["reg"][i], obs[:, sl]), act, dims)
-        prev, _ = logp_heads(owner.actors[i].logits(ts.rnad["prev"][i], obs[:, sl]), act,
-                             dims)
-        log_ratio.append(jnp.sum(cur - (a * reg + (1.0 - a) * prev), axis=-1))
+        lp = {}
+        for name in ("reg", "prev"):
+            c = carry[name][i] if carry else ()
+            c, lo = owner.actors[i].step(ts.rnad[name][i], c, obs[:, sl], start)
+            lp[name], _ = logp_heads(lo, act, dims)
+            new[name].append(c)
+        log_ratio.append(jnp.sum(cur - (a * lp["reg"] + (1.0 - a) * lp["prev"]), axis=-1))
     t0 = -eta * log_ratio[0] + eta * log_ratio[1]
-    return jax.lax.stop_gradient(jnp.stack([t0, -t0], axis=-1))
+    carry = {k: tuple(v) for k, v in new.items()} if carry else ()
+    return jax.lax.stop_gradient(jnp.stack([t0, -t0], axis=-1)), carry
 
 
 def schedule(state, actor_params, iteration, every: int):

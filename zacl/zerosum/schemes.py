@@ -112,11 +112,20 @@ class Scheme:
                      for i in range(2))
 
     def reward_fn(self, ts):
-        """``f(obs, actions, logits) -> (B, 2)`` added to the game's reward for learning
-        (R-NaD's transform), or None."""
+        """``f(obs, actions, logits, carry, start) -> ((B, 2), carry)`` added to the game's
+        reward for learning (R-NaD's transform), or None. ``carry``: the memory of the
+        regularisation policies when they are recurrent (:meth:`reward_carry`)."""
         if not self.rnad:
             return None
-        return lambda obs, actions, logits: zrnad.reward_terms(self, ts, obs, actions, logits)
+        return lambda obs, actions, logits, carry, start: zrnad.reward_terms(
+            self, ts, obs, actions, logits, carry, start)
+
+    def reward_carry(self, B: int):
+        """The reward transform's initial carry for ``B`` envs: R-NaD's regularisation
+        policies' (``()`` for feed-forward actors or without R-NaD)."""
+        if not self.rnad:
+            return ()
+        return zrnad.initial_carry(self.actors, self.env.team_sizes, B)
 
     # ---- end of an iteration --------------------------------------------------------------
     def win_rate(self, team: int, returns):
