@@ -270,7 +270,12 @@ def test_memory_task_is_solved_by_the_lstm_and_not_by_the_mlp():
         ts, _ = jax.jit(lambda s, tr=tr: tr.iterate_many(s, 150))(ts)
         _, m = jax.jit(lambda s, tr=tr: tr.iterate_many(s, 10))(ts)
         out[net] = float(np.sum(m["recaller/return_sum"]) / np.sum(m["recaller/episodes"]))
-    assert out["mlp_lstm"] > 0.9, out
+        if net == "mlp_lstm":  # the evaluation players carry the memory too
+            from zacl.evaluation.play import versus_random
+
+            ev = versus_random(tr, ts.actor_params, jax.random.PRNGKey(1), episodes=1000)
+            out["eval"] = ev["trained_vs_random"]["team0_return_mean"]
+    assert out["mlp_lstm"] > 0.9 and out["eval"] > 0.9, out
     assert abs(out["mlp"]) < 0.2, out
 
 
