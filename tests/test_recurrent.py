@@ -287,3 +287,42 @@ def test_attention_lstm_matches_the_paper_table3_shape():
     p = tr.actors[0].init(jax.random.PRNGKey(0))
     assert p["params"]["lstm"]["hi"]["kernel"].shape == (256, 256)
     assert "trunk" in p["params"]
+
+
+def test_rnad_carries_move_with_the_regularisation_policies():
+    from zacl.zerosum import rnad
+
+    c = lambda v: ((jnp.full((2, 1, 3), v), jnp.full((2, 1, 3), v)),)  # noqa: E731
+    carry, acting = {"reg": c(1.0), "prev": c(2.0)}, c(3.0)
+    same = rnad.schedule_carry(carry, acting, jnp.int32(3), 50)  # mid-interval: unchanged
+    swap = rnad.schedule_carry(carry, acting, jnp.int32(49), 50)  # the interval's last one
+    assert float(same["reg"][0][0][0, 0, 0]) == 1.0 and float(same["prev"][0][0][0, 0, 0]) == 2.0
+    assert float(swap["reg"][0][0][0, 0, 0]) == 3.0 and float(swap["prev"][0][0][0, 0, 0]) == 1.0
+    assert rnad.schedule_carry((), acting, jnp.int32(49), 50) == ()
+
+
+def test_a_newly_drawn_pool_opponent_starts_without_memory():
+    tr = _trainer("predator-prey", "fsp", groups=2, env_kwargs={"horizon": 20})
+    ts = tr.init(jax.random.PRNGKey(0))
+    lg = tr.league
+    ones = jax.tree.map(jnp.ones_like, ts.hidden["actors"])
+    ts = ts.replace(hidden=dict(ts.hidden, actors=ones,
+                                opp=(jnp.array([3, 4], jnp.int32), jnp.array([5, 6], jnp.int32))))
+    out = lg.opponent_memory(ts, [jnp.array([3, 9], jnp.int32), jnp.array([5, 6], jnp.int32)])
+    h0 = np.asarray(out.hidden["actors"][0][0])  # team 0's carry, (B, n, H)
+    blk, half = lg.opp[0], (lg.opp[0].stop - lg.opp[0].start) // 2
+    assert (h0[blk.start:blk.start + half] == 1).all()  # group 0 drew the same slot
+    assert (h0[blk.start + half:blk.stop] == 0).all()  # group 1 drew another one: reset
+    assert (np.delete(h0, np.arange(blk.start, blk.stop), axis=0) == 1).all()  # latest
+    assert (np.asarray(out.hidden["actors"][1][0]) == 1).all()  # team 1: no change
+    np.testing.assert_array_equal(np.asarray(out.hidden["opp"][0]), [3, 9])
+
+
+def test_br_config_refuses_to_resize_the_frozen_network():
+    from zacl.evaluation.exploit import br_config
+
+    cfg = TrainConfig.for_env("memory-cue", "zacl", **{**SMALL, "network": "mlp_lstm",
+                                                        "lstm_size": 12})
+    with pytest.raises(ConfigError, match="lstm_size=12"):
+        br_config(cfg, 1, ["lstm_size=16"])
+    assert br_config(cfg, 1, ["embed=64"]).embed == 64  # not used by an mlp_lstm

@@ -87,7 +87,8 @@ class Trainer:
             iteration=jnp.zeros((), jnp.int32),
             extra_steps=jnp.zeros((), jnp.int32),
             hidden={"actors": self.learner.initial_hidden(),
-                    "reward": self.league.reward_carry(self.B)},
+                    "reward": self.league.reward_carry(self.B),
+                    "opp": self.league.initial_opp_memory()},
             **self.league.init(nets["actor_params"]),
         )
 
@@ -96,6 +97,7 @@ class Trainer:
         key, k_roll, k_upd, k_cur, k_opp = jax.random.split(ts.key, 5)
         # 1. roll out: starts from the curriculum, opponents from the scheme
         opp_idx = self.league.sample_opponents(ts, k_opp)
+        ts = self.league.opponent_memory(ts, opp_idx)  # a new opponent starts without memory
         (env_state, obs, ep_ret, fresh, hidden), traj, stats = self.rollout(ts, k_roll, opp_idx)
         ts = ts.replace(env_state=env_state, obs=obs, ep_return=ep_ret, fresh=fresh,
                         hidden=hidden, key=key)

@@ -311,7 +311,7 @@ class Learner:
             tr = Transition(obs, vglob(env_state), actions, logp, reward, res.terminated,
                             res.truncated, res.final_global, env_state, start,
                             hidden["actors"])
-            hidden = {"actors": actors_h, "reward": reward_h}
+            hidden = {**hidden, "actors": actors_h, "reward": reward_h}
             return (res.state, res.obs, ep_ret, stats, hidden, done), tr
 
         info_spec = jax.eval_shape(

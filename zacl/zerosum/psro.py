@@ -82,8 +82,9 @@ class PayoffEstimator:
             pools = tuple(zpool.add(ts.pools[i], ts.actor_params[i]) for i in range(2))
             key, k_new = jax.random.split(ts.key)
             fresh = trainer.init(k_new)
+            # a recurrent actor's memory belonged to the policy just stored: start from zero
             return ts.replace(pools=pools, key=key, actor_params=fresh.actor_params,
-                              actor_opt=fresh.actor_opt)
+                              actor_opt=fresh.actor_opt, hidden=fresh.hidden)
 
         self.add = jax.jit(jax.vmap(add_latest))
 

@@ -52,8 +52,9 @@ def reward_terms(owner, ts, obs, actions, logits, carry=(), start=None):
     (``actors``), action ``dims``, ``env`` and ``cfg`` (a
     :class:`zacl.zerosum.schemes.Scheme`, or the trainer that holds one).
 
-    A recurrent regularisation policy keeps its memory when the schedule replaces it: the
-    new one continues from the carry the old one built (the episode is not replayed)."""
+    When the schedule replaces the regularisation policies, their carries move with them
+    (:func:`schedule_carry`): the new "prev" continues from the old "reg"'s carry, the new
+    "reg" from the acting policies' (the episode is not replayed)."""
     a = alpha(ts.iteration, owner.cfg.rnad_reg_every)
     eta, dims = owner.cfg.rnad_eta, owner.dims
     if start is None:
@@ -79,3 +80,14 @@ def schedule(state, actor_params, iteration, every: int):
     do = (iteration + 1) % every == 0
     pick = lambda new, old: jax.tree.map(lambda x, y: jnp.where(do, x, y), new, old)  # noqa: E731
     return {"reg": pick(actor_params, state["reg"]), "prev": pick(state["reg"], state["prev"])}
+
+
+def schedule_carry(carry, actors_carry, iteration, every: int):
+    """The regularisation policies' memory follows :func:`schedule`'s swap: prev takes reg's
+    carry (exact: the same network), reg the acting policies' (built by the parameters
+    before this iteration's update). ``()`` (feed-forward) stays ``()``."""
+    if not carry:
+        return carry
+    do = (iteration + 1) % every == 0
+    pick = lambda new, old: jax.tree.map(lambda x, y: jnp.where(do, x, y), new, old)  # noqa: E731
+    return {"reg": pick(actors_carry, carry["reg"]), "prev": pick(carry["reg"], carry["prev"])}

@@ -106,6 +106,37 @@ class Scheme:
                                     self.pool_mode[i], self.cfg.pfsp_uniform))
         return idx
 
+    def opponent_memory(self, ts, opp_idx):
+        """``ts`` with the carries of recurrent pool policies zeroed in every group whose
+        drawn slot differs from the last rollout's: a newly drawn opponent does not inherit
+        another policy's memory. The last slots live in ``hidden["opp"]`` (recurrent
+        pools only; nothing changes for feed-forward actors)."""
+        teams = [i for i in range(2) if opp_idx[i] is not None and self.actors[i].recurrent]
+        if not teams:
+            return ts
+        hidden = dict(ts.hidden)
+        last = list(hidden.get("opp", (None, None)))
+        actors = list(hidden["actors"])
+        for i in teams:
+            prev = last[i] if last[i] is not None else jnp.full_like(opp_idx[i], -1)
+            changed = opp_idx[i] != prev  # (ngroups,)
+            blk, g = self.opp[i], self.ngroups[i]
+            mask = jnp.zeros((ts.fresh.shape[0],), bool).at[blk].set(
+                jnp.repeat(changed, (blk.stop - blk.start) // g))
+            actors[i] = jax.tree.map(
+                lambda x, mask=mask: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)),
+                                               0.0, x), actors[i])
+            last[i] = opp_idx[i]
+        hidden["actors"], hidden["opp"] = tuple(actors), tuple(last)
+        return ts.replace(hidden=hidden)
+
+    def initial_opp_memory(self):
+        """``hidden["opp"]``'s initial value: per team with a recurrent pool the slots of the
+        "last" rollout, -1 (none yet)."""
+        return tuple(jnp.full((self.ngroups[i],), -1, jnp.int32)
+                     if self.pool_mode[i] is not None and self.actors[i].recurrent else None
+                     for i in range(2))
+
     def opponent_params(self, ts, opp_idx):
         """Per team the stacked parameters (ngroups, ...) of the drawn pool slots, or None."""
         return tuple(None if opp_idx[i] is None else zpool.gather(ts.pools[i], opp_idx[i])
@@ -159,6 +190,8 @@ class Scheme:
             metrics[f"pool/{self.env.team_names[i]}_size"] = pools[i].size.astype(jnp.float32)
         ts = ts.replace(pools=tuple(pools))
         if self.rnad:
+            hidden = dict(ts.hidden, reward=zrnad.schedule_carry(
+                ts.hidden["reward"], ts.hidden["actors"], ts.iteration, cfg.rnad_reg_every))
             ts = ts.replace(rnad=zrnad.schedule(ts.rnad, ts.actor_params, ts.iteration,
-                                                cfg.rnad_reg_every))
+                                                cfg.rnad_reg_every), hidden=hidden)
         return ts, metrics
