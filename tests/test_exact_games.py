@@ -103,10 +103,11 @@ def test_matrix_env_rectangular():
 def test_register_games():
     reg = {}
     register_games(lambda name, factory: reg.__setitem__(name, factory))
-    assert sorted(reg) == ["biased-rps", "grid-pursuit", "rps"]
+    assert sorted(reg) == ["biased-rps", "grid-pursuit", "memory-cue", "rps"]
     assert reg["rps"]().name == "rps" and reg["biased-rps"]().game is BIASED_RPS
     env = reg["grid-pursuit"](horizon=6)
     assert env.name == "grid-pursuit" and env.horizon == 6 and env.team_sizes == (2, 1)
+    assert reg["memory-cue"](delay=6).horizon == 7
 
 
 # ---- grid pursuit env ---------------------------------------------------------------------
