@@ -57,7 +57,7 @@ def _replay_logp(actor, params, carry0, obs, start, actions, dims):
     return jnp.stack(out)
 
 
-@pytest.mark.parametrize("p_exp", [0.0, 1.0])
+@pytest.mark.parametrize("p_exp", [pytest.param(0.0, marks=pytest.mark.slow), 1.0])
 def test_hidden_state_is_reset_exactly_where_episodes_start(p_exp):
     # memory-cue episodes of 7 steps cross the rollouts of 20 steps (the carry is handed
     # over) and the chunks of 10; with p_exp = 1 every start is drawn from the buffer
@@ -162,6 +162,7 @@ def test_recurrent_config_errors():
         _trainer(network="attention_lstm")  # memory-cue has no entities
 
 
+@pytest.mark.slow  # CI time; R-NaD's carries and the pools' memory are tested below in CI
 @pytest.mark.parametrize("algo", ["fsp", "rnad", "psro"])
 def test_recurrent_policies_train_under_every_scheme(algo):
     tr = _trainer("predator-prey", algo, groups=2, env_kwargs={"horizon": 20},
