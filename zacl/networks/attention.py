@@ -45,6 +45,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from zacl.networks.mlp import FeedForwardPolicy
+
 Layout = tuple[tuple[str, int, int], ...]
 
 
@@ -168,7 +170,7 @@ def _num_entities(layout: Layout) -> int:
     return sum(c for _, c, _ in layout)
 
 
-class EntityActor:
+class EntityActor(FeedForwardPolicy):
     """Entity-attention categorical policy shared by the ``n_agents`` agents of one team.
 
     ``num_actions`` is an int (one categorical head) or a tuple of head sizes (multi-discrete,
@@ -214,16 +216,6 @@ class EntityActor:
                              f"{self.obs_dim}")
         ids = jnp.broadcast_to(self._ids, obs.shape[:-1] + (self.n_agents,))
         return self.net.apply(params, obs, ids, mask)
-
-    recurrent = False
-    initial_carry = staticmethod(lambda batch_shape: ())
-
-    def step(self, params, carry, obs, start):
-        """The recurrent interface (:mod:`zacl.networks.recurrent`): no carry."""
-        return carry, self.logits(params, obs)
-
-    def unroll(self, params, carry, obs, start):
-        return self.logits(params, obs)
 
 
 class EntityCriticEnsemble:

@@ -28,7 +28,23 @@ class MLP(nn.Module):
         return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
 
 
-class Actor:
+class FeedForwardPolicy:
+    """The recurrent interface (:mod:`zacl.networks.recurrent`) of a policy without memory:
+    its carry is empty and every step is the plain forward pass ``logits(params, obs)``."""
+
+    recurrent = False
+    initial_carry = staticmethod(lambda batch_shape: ())
+
+    def step(self, params, carry, obs, start):
+        """``(carry, obs (..., n_agents, obs_dim), start (...)) -> (carry, logits)``."""
+        return carry, self.logits(params, obs)
+
+    def unroll(self, params, carry, obs, start):
+        """Logits of a sequence ``obs`` (L, ..., n_agents, obs_dim) from ``carry``."""
+        return self.logits(params, obs)
+
+
+class Actor(FeedForwardPolicy):
     """Categorical policy shared by the ``n_agents`` agents of one team.
 
     ``num_actions`` is an int, or a tuple of head sizes for multi-discrete actions, in which
@@ -50,18 +66,6 @@ class Actor:
         ids = jnp.broadcast_to(self._ids, obs.shape[:-1] + (self.n_agents,))
         return self.net.apply(params, jnp.concatenate([obs, ids], axis=-1))
 
-    # The recurrent interface (zacl.networks.recurrent) of a policy without memory: its
-    # carry is empty and every step is the plain forward pass.
-    recurrent = False
-    initial_carry = staticmethod(lambda batch_shape: ())
-
-    def step(self, params, carry, obs, start):
-        """``(carry, obs (..., n_agents, obs_dim), start (...)) -> (carry, logits)``."""
-        return carry, self.logits(params, obs)
-
-    def unroll(self, params, carry, obs, start):
-        """Logits of a sequence ``obs`` (L, ..., n_agents, obs_dim) from ``carry``."""
-        return self.logits(params, obs)
 
 
 class CriticEnsemble:
