@@ -84,6 +84,8 @@ def test_training_logs_phases_from_default_distribution_episodes(tmp_path):
         assert 0.0 <= rec["eval/ep/door_sealed_prep"] <= 1.0
         assert rec["eval/ep/seeker_max_height"] >= 0.0
         assert "phase/current" in rec
+        per = rec["per_seed"]["eval/hider_return"]  # per seed too, their mean is the record's
+        assert len(per) == 2 and abs(sum(per) / 2 - h) < 1e-6
     # its own episodes, not the training episodes' numbers
     assert any(rec["eval/ep/seen_frac"] != rec["ep/seen_frac"] for rec in recs)
 

@@ -197,3 +197,44 @@ def test_cli_curriculum_choice_reaches_the_config(tmp_path, capsys):
 
     rec = json.loads((out / "config.json").read_text())
     assert rec["config"]["curriculum"] is True and rec["config"]["sampler"] == "uniform"
+
+
+@pytest.mark.slow  # compiles Ramp-Use's vision and a buffer update: ~40 s
+def test_drop_solved_keeps_solved_starts_out_of_the_buffer():
+    """Ramp-Use with ``drop_solved``: of uniform visited states (some with the seeker inside
+    the room), only unsolved ones enter the buffer; without the option solved ones do too
+    (so the check can fail). The easy prior's states are not solved."""
+    from zacl.learner.mappo import Critique
+
+    env = make("hide-and-seek-ramp-use")
+    solved = jax.jit(jax.vmap(env.is_solved))
+    easy = jax.vmap(env.easy_initial_state)(jax.random.split(jax.random.PRNGKey(1), 64))
+    assert not np.any(np.asarray(solved(easy)))
+    visited = jax.vmap(env.sample_uniform_state)(jax.random.split(jax.random.PRNGKey(2), 512))
+    share = float(np.mean(np.asarray(solved(visited))))
+    assert 0.05 < share < 0.95, share
+    visited = jax.tree.map(lambda x: x.reshape((8, 64) + x.shape[1:]), visited)
+    crit = Critique(values=lambda i, g: jnp.stack([g[..., 0], -g[..., 0], 0.0 * g[..., 0]]),
+                    return_var=lambda i: jnp.float32(1.0))
+    stored_solved = {}
+    for drop in (True, False):
+        cfg = apply_overrides(TrainConfig.for_env(env.name, "zacl"),
+                              ["num_envs=64", "capacity=256", "max_insert=256", "delta=0.5",
+                               f"drop_solved={str(drop).lower()}"]).resolved()
+        cur = make_curriculum(env, cfg)
+        update = jax.jit(lambda b, v, c=cur: c.update(b, jax.random.PRNGKey(3), 0, v, crit))
+        buf, m = update(cur.init(jax.random.PRNGKey(0)), visited)
+        valid = np.asarray(buf.valid)
+        assert valid.sum() > 20
+        stored_solved[drop] = int(np.asarray(solved(buf.states))[valid].sum())
+        if drop:
+            assert abs(float(m["buffer/solved_candidates"]) - share) < 1e-6
+    assert stored_solved[True] == 0 and stored_solved[False] > 0, stored_solved
+
+
+def test_drop_solved_needs_the_env_hook_and_the_buffer():
+    with pytest.raises(ConfigError, match="is_solved"):
+        make_curriculum(make("predator-prey"), apply_overrides(
+            TrainConfig(algo="zacl"), ["drop_solved=true"]).resolved())
+    with pytest.raises(ConfigError, match="drop_solved"):
+        validate(apply_overrides(TrainConfig(algo="zacl"), ["drop_solved=true", "sampler=gmm"]))

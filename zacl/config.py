@@ -74,6 +74,7 @@ class TrainConfig:
     max_insert: int = 256  # candidates accepted per iteration at most
     score_floor: float = 1e-8
     prior_states: int = 0  # easy-task prior: seed the buffer with this many env.easy states
+    drop_solved: bool = False  # buffer: keep out candidates the env calls solved (VACL)
     # which curriculum (zacl.curriculum.samplers): buffer (ZACL) | uniform | gmm | goalgan
     sampler: str = "buffer"
     gmm_components: int = 8  # gmm: mixture components
@@ -203,6 +204,9 @@ KEY_HELP = {
     "max_insert": "most candidates accepted into the buffer per iteration",
     "score_floor": "added to every score when sampling from the buffer",
     "prior_states": "seed the buffer with this many easy states (env.easy_initial_state)",
+    "drop_solved": "ZACL's buffer admits no candidate the env calls already solved "
+                   "(env.is_solved, e.g. Ramp-Use: a seeker inside the room or seeing the "
+                   "hider; VACL-style, not the paper's)",
     "sampler": "where curriculum starts come from: buffer (ZACL's, default) | uniform (over "
                "the valid state space) | gmm (ALP-GMM-style) | goalgan; also --curriculum",
     "gmm_components": "gmm curriculum: Gaussian components",
@@ -424,6 +428,9 @@ def _check_sampler(cfg: TrainConfig) -> None:
     if cfg.sampler not in SAMPLERS:
         raise ConfigError("--set sampler", f"must be one of {', '.join(SAMPLERS)}, got "
                           f"{cfg.sampler!r}")
+    if cfg.drop_solved and cfg.sampler != "buffer":
+        raise ConfigError("--set drop_solved", f"filters ZACL's buffer; sampler={cfg.sampler} "
+                          "has none")
     if cfg.prior_states and cfg.sampler != "buffer":
         raise ConfigError("--set prior_states", f"seeds ZACL's buffer; sampler={cfg.sampler} "
                           "has none")

@@ -106,9 +106,13 @@ class Run:
     def init_state(self):
         # One seed at a time, then stacked: with jax 0.10 the initialisation vmapped over
         # seeds never returned for hide-and-seek with 3 critics per team (XLA:CPU, all
-        # threads idle); one compiled init serves every seed.
+        # threads idle); one compiled init serves every seed. Each seed's init finishes
+        # before the next starts: two in flight at once (asynchronous dispatch) hung the
+        # same way once for Ramp-Use with the easy prior while another process loaded the
+        # cores (all threads idle in the stack that waited for them).
         init = jax.jit(self.trainer.init)
-        per_seed = [init(jax.random.PRNGKey(self.cfg.seed + s)) for s in range(self.seeds)]
+        per_seed = [jax.block_until_ready(init(jax.random.PRNGKey(self.cfg.seed + s)))
+                    for s in range(self.seeds)]
         ts = jax.tree.map(lambda *x: jnp.stack(x), *per_seed)
         if self.init_hook is not None:
             ts = self.init_hook(ts)
@@ -808,6 +812,8 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
                                 jax.random.PRNGKey(run.cfg.seed), 7_000_003 + it), run.seeds)
                             ev = phase_eval(keys, ts.actor_params)
                             rec.update({f"eval/{k}": float(np.mean(v)) for k, v in ev.items()})
+                            rec["per_seed"].update({f"eval/{k}": [float(x) for x in np.asarray(v)]
+                                                    for k, v in ev.items()})
                         if phases is not None:
                             rec.update(phases.update(_phase_input(rec, phase_eval is not None)))
                         mf.write(json_record(rec) + "\n")

@@ -125,6 +125,8 @@ class BufferCurriculum(Curriculum):
     def __init__(self, env, cfg):
         super().__init__(env, cfg)
         self.errors = None if cfg.score == "variance" else cfg.score
+        if cfg.drop_solved and getattr(env, "is_solved", None) is None:
+            raise ConfigError("--set drop_solved", f"{env.name} has no is_solved")
 
     def init(self, key):
         """An empty buffer, seeded with ``prior_states`` easy states where asked (``key``)."""
@@ -180,9 +182,12 @@ class BufferCurriculum(Curriculum):
         else:  # TD / GAE scores are properties of a trajectory: stored scores stay stale
             cand_scores = cscores.combine_teams(jnp.stack(critique.errors),
                                                 cfg.score_team).reshape(n)
+        mask = None
+        if cfg.drop_solved:  # VACL-style: a start that is already solved teaches nothing
+            mask = ~jax.vmap(env.is_solved)(cand_states)
         size0 = buf.size
         buf, inserted = cbuf.insert(buf, k_ins, cand_states, cand_vecs, cand_scores, cfg.delta,
-                                    cfg.max_insert, now=iteration)
+                                    cfg.max_insert, mask=mask, now=iteration)
         size = jnp.sum(buf.valid.astype(jnp.float32))
         mean_score = jnp.sum(jnp.where(buf.valid, buf.scores, 0.0)) / jnp.maximum(size, 1.0)
         metrics = {"buffer/size": size, "buffer/mean_score": mean_score,
@@ -199,6 +204,8 @@ class BufferCurriculum(Curriculum):
         metrics.update({f"buffer/{k}": v for k, v in diag.items()})
         if signal is not None:
             metrics["buffer/score_dv_corr"] = signal
+        if mask is not None:
+            metrics["buffer/solved_candidates"] = 1.0 - jnp.mean(mask.astype(jnp.float32))
         if cfg.score == "variance":
             # The same score on fresh draws from rho_0, for comparison with the buffer's.
             default = jnp.mean(variance_scores(cfg, critique, vglob(fresh)))

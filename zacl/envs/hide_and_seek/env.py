@@ -699,6 +699,16 @@ class HideAndSeek(TeamEnv):
                 blk = blk | (b & skip_agents[m])
         return blk
 
+    def is_solved(self, state):
+        """() bool: whether a start from ``state`` has already done the seekers' job (the
+        ``drop_solved`` curriculum option, VACL-style): a seeker sees a hider, or stands
+        inside the room (from there the hider is seen at once; these were the high-score
+        states of the Ramp-Use buffer, docs/hide_and_seek.md)."""
+        nh = self.cfg.num_hiders
+        s = state.agent_pos[nh:]
+        inside = jnp.any(ph.in_room(s[:, 0], s[:, 1]))
+        return inside | jnp.any(self.seen_matrix(state))
+
     def seen_matrix(self, state):
         """(num_seekers, num_hiders) bool: which seeker sees which hider."""
         cfg = self.cfg
