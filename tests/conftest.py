@@ -12,3 +12,10 @@ CACHE = os.environ.setdefault(
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker per core, at most 4. Most of a test's time is XLA compiling on
+    one thread, so workers scale with cores; each holds its compiled programs (up to a few
+    GB), so more would cost memory for little time."""
+    return max(1, min(os.cpu_count() or 1, 4))

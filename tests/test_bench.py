@@ -53,6 +53,7 @@ def test_bench_splits_the_batch_over_two_host_devices():
     assert float(out.stdout.strip().splitlines()[-1]) > 0
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_zacl_bench_exposes_the_cores_and_splits_the_batch():
     import json
     import os

@@ -413,6 +413,7 @@ def test_buffer_scores_are_latest_ensemble_variance(run, env):
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_attention_network_trains_in_the_learner():
     from zacl.networks import EntityActor, EntityCriticEnsemble
 

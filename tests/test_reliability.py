@@ -283,6 +283,7 @@ def _lines(path):
     return len(path.read_text().splitlines()) if path.exists() else 0
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_lock_sigterm_and_a_second_signal(tmp_path):
     out = tmp_path / "run"
     p = _start(["train", "predator-prey", "--out", str(out), "--steps", "1e7", "--no-progress",

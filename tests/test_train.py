@@ -227,6 +227,7 @@ MULTI = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # out of CI for its 20-minute budget; run with -m slow
 def test_two_devices_agree_with_one(tmp_path):
     env = dict(os.environ)
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"

@@ -102,7 +102,8 @@ def test_nash_psro_converges(tmp, env):
 
 @pytest.mark.parametrize("algo, extra, policy", [
     ("selfplay", NAIVE, "latest"),  # a pure column strategy: a deterministic best response
-    ("fsp", (), "mixture"),  # a mixed one near the Nash equilibrium
+    pytest.param("fsp", (), "mixture",  # a mixed one near the Nash equilibrium
+                 marks=pytest.mark.slow),  # out of CI for time (73 s); run with -m slow
 ])
 def test_best_response_pipeline_matches_the_exact_value(tmp, algo, extra, policy):
     from zacl.evaluation.exploit import exploit
