@@ -42,7 +42,7 @@ STUDIES = {
         "methods": ["uniform=mappo", "zacl=zacl,prior_states=200",
                     "zacl-drop=zacl,prior_states=200,drop_solved=true"],
         "baseline": "uniform",
-        "measures": ["ep/success"],
+        "measures": ["ep/success", "ep/ramp_max_move", "ep/seeker_max_height"],
     },
     "hns": {
         "env": "hide-and-seek",
