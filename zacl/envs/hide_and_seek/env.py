@@ -702,8 +702,9 @@ class HideAndSeek(TeamEnv):
     def is_solved(self, state):
         """() bool: whether a start from ``state`` has already done the seekers' job (the
         ``drop_solved`` curriculum option, VACL-style): a seeker sees a hider, or stands
-        inside the room (from there the hider is seen at once; these were the high-score
-        states of the Ramp-Use buffer, docs/hide_and_seek.md)."""
+        inside the room (from there the hider is seen at once; in zacl 0.1's inert Ramp-Use
+        buffer these were 5% of the states and scored 4-9 times the rest,
+        docs/hide_and_seek.md)."""
         nh = self.cfg.num_hiders
         s = state.agent_pos[nh:]
         inside = jnp.any(ph.in_room(s[:, 0], s[:, 1]))
