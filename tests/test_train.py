@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from zacl import checkpoint
+from zacl import train as zacl_train
 from zacl.config import TrainConfig, apply_overrides
 from zacl.train import Run, load_run, train
 
@@ -39,15 +40,22 @@ def resumed_pair(tmp_path_factory):
     base = tmp_path_factory.mktemp("resume")
     spi = 8 * 16
     a, b = base / "a", base / "b"
-    train(Run(fast_cfg(), 2, 4 * spi, str(a)), progress=False, evaluate=False)
-    first_half = params_of(a)
-    train(load_run(str(a), 8 * spi), resume=True, progress=False, evaluate=False)
-    train(Run(fast_cfg(), 2, 8 * spi, str(b)), progress=False, evaluate=False)
-    return a, b, first_half
+    compiles = []
+    real = zacl_train._compile
+    zacl_train._COMPILED.clear()
+    zacl_train._compile = lambda *x: compiles.append(1) or real(*x)
+    try:
+        train(Run(fast_cfg(), 2, 4 * spi, str(a)), progress=False, evaluate=False)
+        first_half = params_of(a)
+        train(load_run(str(a), 8 * spi), resume=True, progress=False, evaluate=False)
+        train(Run(fast_cfg(), 2, 8 * spi, str(b)), progress=False, evaluate=False)
+    finally:
+        zacl_train._compile = real
+    return a, b, first_half, len(compiles)
 
 
 def test_resume_is_exact(resumed_pair):
-    a, b, (half, half_meta) = resumed_pair
+    a, b, (half, half_meta), _ = resumed_pair
     ts_a, meta_a = params_of(a)
     ts_b, meta_b = params_of(b)
     assert half_meta["iteration"] == 4
@@ -61,8 +69,21 @@ def test_resume_is_exact(resumed_pair):
     assert any(moved)
 
 
+def test_runs_of_one_program_compile_it_once(resumed_pair, tmp_path, monkeypatch):
+    # run A, its resume and run B are one program: compiled once in this process, and the
+    # resume above is still exact with the kept executable
+    assert resumed_pair[3] == 1
+    # another program (another network width) is compiled, not taken from the kept ones
+    compiles = []
+    real = zacl_train._compile
+    monkeypatch.setattr(zacl_train, "_compile", lambda *x: compiles.append(1) or real(*x))
+    train(Run(fast_cfg(extra=["hidden=8"]), 2, 2 * 8 * 16, str(tmp_path / "c")),
+          progress=False, evaluate=False)
+    assert len(compiles) == 1
+
+
 def test_run_directory_contents(resumed_pair):
-    a, b, _ = resumed_pair
+    a, b, *_ = resumed_pair
     rec = json.loads((b / "config.json").read_text())
     assert rec["config"]["ensemble"] == 3 and rec["config"]["curriculum"] is True
     assert rec["config"]["env_kwargs"] == {"horizon": 12}
@@ -85,7 +106,7 @@ def test_run_directory_contents(resumed_pair):
 
 
 def test_checkpoint_refuses_other_config(resumed_pair, tmp_path):
-    a, _, _ = resumed_pair
+    a, *_ = resumed_pair
     other = Run(fast_cfg(extra=["hidden=8"]), 2, 100, str(tmp_path / "o"))
     with pytest.raises(ValueError, match="expected|structure"):
         checkpoint.load(os.path.join(a, "checkpoint.npz"), other.init_state())
@@ -98,7 +119,7 @@ def test_v01_run_directory_loads_with_its_old_env(resumed_pair, tmp_path):
     parameters this version cannot rebuild is refused naming the parameter."""
     import shutil
 
-    a, _, _ = resumed_pair
+    a, *_ = resumed_pair
     old = tmp_path / "old"
     legacy = ["env.arena_size=1.0", "env.valid_spawns=false", "env.state_velocities=false",
               "ensemble_targets=shared"]
@@ -152,7 +173,7 @@ def test_v01_run_directory_loads_with_its_old_env(resumed_pair, tmp_path):
 
 
 def test_checkpoint_is_not_pickle(resumed_pair):
-    a, _, _ = resumed_pair
+    a, *_ = resumed_pair
     with np.load(os.path.join(a, "checkpoint.npz"), allow_pickle=False) as z:
         assert all(z[k].dtype != object for k in z.files)
 
@@ -204,6 +225,7 @@ MULTI = textwrap.dedent("""
     fast = json.loads(sys.argv[1])
     assert len(jax.devices()) == 2, jax.devices()
     from zacl import checkpoint
+from zacl import train as zacl_train
     from zacl.train import train
     out = {}
     # one device: the jitted chunk directly

@@ -28,6 +28,7 @@ Failures are exceptions with one-line messages: :class:`RunDirError`, :class:`Co
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -523,6 +524,35 @@ def _wait(x) -> None:
         time.sleep(0.02)
 
 
+# Compiled training chunks of this process, by their program: runs with the same program
+# (the best responses of zacl compare, a resumed run, the tests' twin runs) compile once.
+# XLA's persistent cache does not keep programs with host callbacks (the chunk's stop
+# poll), so without this every run would compile again.
+_COMPILED: dict = {}
+_COMPILED_MAX = 8
+# The stop poll the compiled chunks call: one function for every run, so a kept program
+# asks the run that calls it now (one training at a time per process).
+_STOP = [lambda: np.bool_(False)]
+
+
+def _poll_stop():
+    return _STOP[0]()
+
+
+def _chunk_key(lowered, run: Run) -> str:
+    """The program's text and where it runs: equal keys, interchangeable executables."""
+    h = hashlib.sha256(lowered.as_text().encode())
+    h.update(repr(run.mesh).encode() if run.mesh is not None else b"one device")
+    h.update(repr(jax.devices()).encode())
+    return h.hexdigest()
+
+
+def _remember(key: str, compiled) -> None:
+    _COMPILED[key] = compiled
+    while len(_COMPILED) > _COMPILED_MAX:  # the oldest first (dicts keep insertion order)
+        del _COMPILED[next(iter(_COMPILED))]
+
+
 def _compile(lowered, signals: _Signals):
     """``lowered.compile()`` in a worker thread, so a signal is answered at once: compiling
     is not work a checkpoint could keep, so a signal then raises :class:`Interrupted`."""
@@ -739,15 +769,22 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
 
         # a host callback per iteration costs ~30 us on the CPU; with several devices the
         # call runs whole (the callback would have to run per device)
-        chunk_fn = run.chunk_fn(shapes, should_stop if run.mesh is None else None)
+        _STOP[0] = should_stop
+        chunk_fn = run.chunk_fn(shapes, _poll_stop if run.mesh is None else None)
         writer = _writer(run.out, wandb_project, record)
         try:
-            if progress:
-                slow = run.cfg.network.startswith("attention")
-                log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; first "
-                    f"call, this can take {'several minutes' if slow else 'a minute'})")
             try:
-                chunk = _compile(chunk_fn.lower(shapes, jnp.int32(1)), signals)
+                lowered = chunk_fn.lower(shapes, jnp.int32(1))
+                key = _chunk_key(lowered, run)
+                chunk = _COMPILED.get(key)
+                if chunk is None:
+                    if progress:
+                        slow = run.cfg.network.startswith("attention")
+                        log(f"compiling the training step ({run.cfg.algo} on {run.cfg.env}; "
+                            f"first call, this can take "
+                            f"{'several minutes' if slow else 'a minute'})")
+                    chunk = _compile(lowered, signals)
+                    _remember(key, chunk)
             except Interrupted:
                 log(f"interrupted while compiling (nothing lost: the checkpoint holds "
                     f"{it * spi:,} env steps); continue with: zacl train --resume {run.out}")
