@@ -225,7 +225,6 @@ MULTI = textwrap.dedent("""
     fast = json.loads(sys.argv[1])
     assert len(jax.devices()) == 2, jax.devices()
     from zacl import checkpoint
-from zacl import train as zacl_train
     from zacl.train import train
     out = {}
     # one device: the jitted chunk directly

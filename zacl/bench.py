@@ -8,8 +8,9 @@
   step.
 - Training env steps/s for ``mappo`` and ``zacl`` with the env's default settings
   (``TrainConfig.for_env``: for predator-prey the paper's Table 2, 100 envs, horizon 80,
-  4 epochs, 2 minibatches, m = 3 for ZACL), one seed, compilation timed apart; the env's
-  ``bench_train_iters`` iterations per timed call (default 10; hide-and-seek 1, since an
+  4 epochs, 2 minibatches, m = 3 for ZACL), one seed, compilation timed apart: the same
+  compiled chunk that ``zacl train``'s host loop runs, the env's ``bench_train_iters``
+  iterations per timed call (default 10, as ``iters_per_call``; hide-and-seek 1, since an
   iteration of its attention networks takes tens of seconds on a 2-core CPU). The env's
   share of training time is estimated as training steps/s over raw env steps/s at the
   smallest benchmarked batch.
@@ -38,7 +39,6 @@ import jax
 
 from zacl.config import TrainConfig
 from zacl.envs import make
-from zacl.trainer import Trainer
 
 
 def _best_time(fn, args, repeats: int) -> float:
@@ -98,20 +98,34 @@ def _env_run(env, batch: int, steps: int, fresh_resets: bool):
 
 
 def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2,
-                           log=None, **overrides):
-    """Training env steps/s of ``algo`` with the env's defaults (and ``overrides``)."""
-    env = make(env_name)
-    tr = Trainer(env, TrainConfig.for_env(env_name, algo, **overrides))
-    ts = tr.init(jax.random.PRNGKey(0))
-    fn = jax.jit(lambda s: tr.iterate_many(s, iters))
+                           log=None, plain: bool = False, **overrides):
+    """Training env steps/s of ``algo`` with the env's defaults (and ``overrides``), one
+    seed: the compiled chunk that ``zacl train``'s host loop runs (``iters`` iterations per
+    call, vmapped over the seed, each skippable by ``lax.cond``, with the stop poll and the
+    non-finite check), timed over whole calls. ``plain``: time ``iters`` bare scanned
+    iterations instead (what the chunk adds shows as the ratio of the two)."""
+    from zacl.train import Run, _poll_stop
+
+    cfg = TrainConfig.for_env(env_name, algo, iters_per_call=iters, **overrides)
+    run = Run(cfg, 1, iters * 10**9, out="")  # nothing is written
+    tr = run.trainer
+    if plain:
+        fn = jax.jit(lambda s: tr.iterate_many(s, iters))
+        ts = tr.init(jax.random.PRNGKey(0))
+        args = ()
+    else:
+        fn = run.chunk_fn(None, _poll_stop if run.mesh is None else None)  # as zacl train
+        ts = run.init_state()
+        args = (jax.numpy.int32(iters),)
     t = time.perf_counter()
-    compiled = fn.lower(ts).compile()
+    compiled = fn.lower(ts, *args).compile()
     compile_s = time.perf_counter() - t
     if log:
         name = algo + (f" ({overrides['network']})" if "network" in overrides else "")
         log(f"  {name}: compiled in {compile_s:.1f} s; timing {iters} iteration(s) per call")
-    ts, _ = compiled(ts)  # warm-up: fills the buffer, so ZACL's cost is the full-buffer cost
-    dt = _best_time(compiled, (ts,), repeats)
+    # warm-up: fills the buffer, so ZACL's cost is the full-buffer cost
+    ts = compiled(ts, *args)[0]
+    dt = _best_time(lambda s: compiled(s, *args), (ts,), repeats)
     return {"sps": iters * tr.steps_per_iteration / dt, "compile_s": compile_s,
             "steps_per_call": iters * tr.steps_per_iteration}
 

@@ -100,7 +100,8 @@ class TrainConfig:
     checkpoint_every: int = 50  # iterations between checkpoints
     checkpoint_minutes: float = 5.0  # and at most this much training time between them
     buffer_snapshot_every: int = 100  # iterations between buffer snapshots (0 = none)
-    devices: int = 1  # shard the seed axis over this many devices
+    devices: int = 1  # shard the seed axis (or each seed's envs) over this many devices
+    shard: str = "seeds"  # what devices > 1 splits: "seeds", or "envs" (data-parallel)
 
     def resolved(self) -> TrainConfig:
         """Fill the algo-dependent defaults (curriculum switch, ensemble size)."""
@@ -234,7 +235,9 @@ KEY_HELP = {
                              "entity positions and scores in buffers/ (zacl density); 0: none",
     "checkpoint_minutes": "minutes of training between checkpoints at most (also cuts a "
                           "jitted call short, at an iteration boundary)",
-    "devices": "devices to shard the seeds over",
+    "devices": "devices to shard the seeds (or, with shard=envs, each seed's envs) over",
+    "shard": "what devices > 1 splits: seeds (whole seeds per device) or envs (one seed's "
+             "envs and minibatches over every device, gradients averaged)",
 }
 
 
@@ -457,6 +460,8 @@ def validate(cfg: TrainConfig) -> None:
     for name in positive:
         if getattr(cfg, name) < 1:
             raise ConfigError(f"--set {name}", f"must be >= 1, got {getattr(cfg, name)}")
+    if cfg.shard not in ("seeds", "envs"):
+        raise ConfigError("--set shard", f"must be seeds or envs, got {cfg.shard!r}")
     if cfg.buffer_snapshot_every < 0:
         raise ConfigError("--set buffer_snapshot_every", f"must be >= 0 (0 = none), got "
                           f"{cfg.buffer_snapshot_every}")

@@ -58,7 +58,7 @@ from zacl.rundir import (
     json_record,
     write_atomic,
 )
-from zacl.trainer import Trainer
+from zacl.trainer import Trainer, TrainState
 
 __all__ = ["Run", "RunDirError", "NonFiniteError", "train", "load_run", "load_state",
            "check_new_run_dir", "evaluate_run", "format_summary"]
@@ -98,6 +98,9 @@ class Run:
                 raise ConfigError("--set devices", f"asked for {self.cfg.devices} devices, "
                                   f"{len(devs)} available (on the CPU set XLA_FLAGS="
                                   "--xla_force_host_platform_device_count=N)")
+            if self.trainer.axis is not None:  # shard = envs: each seed's envs split
+                self.mesh = Mesh(np.array(devs[: self.cfg.devices]), (self.trainer.axis,))
+                return
             if self.seeds % self.cfg.devices:
                 raise ConfigError("--seeds", f"{self.seeds} seeds cannot be split evenly over "
                                   f"{self.cfg.devices} devices")
@@ -111,7 +114,7 @@ class Run:
         # before the next starts: two in flight at once (asynchronous dispatch) hung the
         # same way once for Ramp-Use with the easy prior while another process loaded the
         # cores (all threads idle in the stack that waited for them).
-        init = jax.jit(self.trainer.init)
+        init = jax.jit(self._seed_init())
         per_seed = [jax.block_until_ready(init(jax.random.PRNGKey(self.cfg.seed + s)))
                     for s in range(self.seeds)]
         ts = jax.tree.map(lambda *x: jnp.stack(x), *per_seed)
@@ -119,16 +122,58 @@ class Run:
             ts = self.init_hook(ts)
         return self._place(ts)
 
+    def _seed_init(self):
+        """One seed's initialisation; data-parallel, every device initialises its envs."""
+        if self.trainer.axis is None:
+            return self.trainer.init
+        # the state's structure (one device's shapes), which the specs are read from
+        local = jax.eval_shape(jax.shard_map(
+            self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
+            out_specs=PartitionSpec(), check_vma=False), jax.random.PRNGKey(0))
+        return jax.shard_map(self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
+                             out_specs=self._specs(local, seed_axis=False), check_vma=False)
+
     def state_shapes(self):
         """The shapes (and shardings) of :meth:`init_state`'s result, computed without
         initialising anything (one seed traced, the seed axis prepended)."""
-        one = jax.eval_shape(self.trainer.init, jax.random.PRNGKey(0))
-        sharding = self._sharding()
-        return jax.tree.map(lambda x: jax.ShapeDtypeStruct((self.seeds, *x.shape), x.dtype,
-                                                           sharding=sharding), one)
+        one = jax.eval_shape(self._seed_init(), jax.random.PRNGKey(0))
+        sharding = self._sharding(one)
+        if not isinstance(sharding, TrainState):  # None, or one sharding for every leaf
+            sharding = jax.tree.map(lambda _: sharding, one)
+        return jax.tree.map(lambda x, s: jax.ShapeDtypeStruct((self.seeds, *x.shape), x.dtype,
+                                                              sharding=s), one, sharding)
 
-    def _sharding(self):
-        return None if self.mesh is None else NamedSharding(self.mesh, PartitionSpec("seeds"))
+    def _specs(self, ts, seed_axis: bool = True):
+        """Per leaf of a training state its PartitionSpec under shard = envs: the envs'
+        leaves (env states, observations, returns, recurrent carries) split on their env
+        axis, everything else (networks, optimisers, the curriculum, pools) the same on
+        every device."""
+        lead = (None,) if seed_axis else ()
+        split, whole = PartitionSpec(*lead, self.trainer.axis), PartitionSpec()
+        per_env = {"env_state", "obs", "ep_return", "fresh"}
+        specs = {}
+        for f in dataclasses.fields(ts):
+            v = getattr(ts, f.name)
+            if f.name in per_env:
+                specs[f.name] = jax.tree.map(lambda _: split, v)
+            elif f.name == "hidden" and v is not None:  # the actors' and R-NaD's carries
+                specs[f.name] = {k: jax.tree.map(lambda _, k=k: split if k != "opp" else whole,
+                                                 x) for k, x in v.items()}
+            else:
+                specs[f.name] = jax.tree.map(lambda _: whole, v)
+        return ts.replace(**specs)
+
+    def _sharding(self, example=None):
+        """The state's sharding: None on one device, one NamedSharding (seeds split) or,
+        with shard = envs, one per leaf of ``example`` (a one-seed state or its shapes)."""
+        if self.mesh is None:
+            return None
+        if self.trainer.axis is None:
+            return NamedSharding(self.mesh, PartitionSpec("seeds"))
+        if example is None:
+            example = jax.eval_shape(self._seed_init(), jax.random.PRNGKey(0))
+        return jax.tree.map(lambda p: NamedSharding(self.mesh, p), self._specs(example),
+                            is_leaf=lambda x: isinstance(x, PartitionSpec))
 
     def _place(self, ts):
         if self.mesh is None:
@@ -152,6 +197,10 @@ class Run:
         k = self.cfg.iters_per_call
         step = jax.vmap(_checked(self.trainer.iterate))
         example = self.state_shapes() if example is None else example  # only its shapes
+        if self.trainer.axis is not None:  # data-parallel: each device its share of envs
+            specs = self._specs(example)
+            step = jax.shard_map(step, mesh=self.mesh, in_specs=(specs,),
+                                 out_specs=(specs, PartitionSpec()), check_vma=False)
         metric_shapes = jax.eval_shape(step, example)[1]
 
         def skip(ts):

@@ -172,7 +172,7 @@ class BufferCurriculum(Curriculum):
         if critique.before is not None and cfg.score == "variance" and cfg.ensemble > 1:
             signal = score_signal(cfg, critique, vglob(buf.states), buf.valid)
         cand_states = jax.vmap(env.episode_start)(_flat(visited))
-        n = cfg.num_envs * jax.tree.leaves(visited)[0].shape[0]
+        n = jax.tree.leaves(cand_states)[0].shape[0]  # T * B (all devices' envs)
         cand_vecs = jax.vmap(env.state_vector)(cand_states)
         k_ins, k_def = jax.random.split(key)
         if cfg.score == "variance":

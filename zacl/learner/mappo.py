@@ -157,11 +157,19 @@ def make_critic(env: TeamEnv, cfg: TrainConfig):
 
 class Learner:
     """Pure functions for one configuration and env layout; holds no mutable state.
-    ``actors``: the teams' actor networks (default: :func:`make_actor`'s)."""
+    ``actors``: the teams' actor networks (default: :func:`make_actor`'s). ``axis``: run
+    data-parallel inside ``shard_map`` over this mesh axis, each device with ``num_envs``
+    of the envs: gradients, the value normaliser's moments, advantage normalisation and
+    the metrics are averaged over the axis, so the networks stay the same on every
+    device."""
 
-    def __init__(self, env: TeamEnv, cfg: TrainConfig, layout: Layout, actors=None):
+    def __init__(self, env: TeamEnv, cfg: TrainConfig, layout: Layout, actors=None,
+                 axis: str | None = None):
         cfg = cfg.resolved()
         self.env, self.cfg, self.layout = env, cfg, layout
+        # data-parallel: the mesh axis over which gradients and batch statistics are averaged
+        # (each device holds cfg.num_envs of the envs); None on one device
+        self.axis = axis
         self.T = cfg.rollout_len or env.horizon
         self.B = cfg.num_envs
         self.m = cfg.ensemble
@@ -465,13 +473,18 @@ class Learner:
                 r = traj.reward[:, blk, i]
                 ret = jax.vmap(lambda vj, nvj, r=r, term=term, trunc=trunc: gae(
                     r, vj, nvj, term, trunc, cfg.gamma, cfg.gae_lambda)[1])(v_all, nv_all)
-            vn = vn.update(ret)
+            vn = vn.update(ret, axis=self.axis)
             vnorms[i] = vn
             data["obs"].append(actor_view(traj.obs[:, blk, sl]))
             data["actions"].append(actor_view(traj.actions[:, blk, sl]))
             data["logp"].append(actor_view(traj.logp[:, blk, sl]))
             if cfg.adv_norm:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                if self.axis is None:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                else:  # the moments of all devices' advantages (equal counts per device)
+                    mean = jax.lax.pmean(adv.mean(), self.axis)
+                    var = jax.lax.pmean(jnp.mean((adv - mean) ** 2), self.axis)
+                    adv = (adv - mean) / (jnp.sqrt(var) + 1e-8)
             data["adv"].append(actor_view(adv))
             if self.recurrent:
                 data["start"].append(actor_view(traj.start[:, blk]))
@@ -483,7 +496,7 @@ class Learner:
                                   else jnp.broadcast_to(flat(tgt), (m, n)))
             data["old_v"].append(v_out.reshape(m, n))
             data["glob"].append(flat(glob))
-            metrics[f"{env.team_names[i]}/value_mean"] = v.mean()
+            metrics[f"{env.team_names[i]}/value_mean"] = self._mean(v.mean())
         target = jnp.stack(data.pop("target"), axis=-1)  # (m, n, L)
         old_v = jnp.stack(data.pop("old_v"), axis=-1)  # (m, n, L)
         globs = data.pop("glob")
@@ -516,6 +529,7 @@ class Learner:
                 batch["old_v"] = jax.vmap(lambda o, j: o[j])(old_v, ic)  # (m, mb, L)
                 batch["ent_coef"] = ent_coef
                 grads, aux = jax.grad(self._loss, has_aux=True)(params, batch)
+                grads = self._mean(grads)  # data-parallel: the gradient of all devices' batch
                 params, opt_states = self._apply(params, opt_states, grads)
                 return (params, opt_states), aux
 
@@ -526,7 +540,7 @@ class Learner:
                  (pick(ts.actor_opt), pick(ts.critic_opt)))
         ((ap, cp), (ao, co)), aux = jax.lax.scan(epoch, carry,
                                                 jax.random.split(key, cfg.epochs))
-        metrics.update(jax.tree.map(jnp.mean, aux))
+        metrics.update(self._mean(jax.tree.map(jnp.mean, aux)))
 
         def put(full, new):
             out = list(full)
@@ -539,6 +553,10 @@ class Learner:
                         actor_opt=put(ts.actor_opt, ao), critic_opt=put(ts.critic_opt, co),
                         vnorm=tuple(vnorms))
         return ts, metrics, raw_errors
+
+    def _mean(self, tree):
+        """``tree`` averaged over the data-parallel axis (itself on one device)."""
+        return tree if self.axis is None else jax.lax.pmean(tree, self.axis)
 
     def critique(self, ts: TrainState, errors=None, before: TrainState | None = None):
         """The critics of ``ts`` as a :class:`Critique`, with the ``errors`` that

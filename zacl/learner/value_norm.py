@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from flax import struct
 
@@ -23,11 +24,16 @@ class ValueNorm:
         var = jnp.maximum(self.mean_sq / d - mean**2, 1e-2)
         return mean, jnp.sqrt(var)
 
-    def update(self, x, beta: float = 0.99999):
-        """Fold a batch of returns into the moments (one batch counts as one update)."""
+    def update(self, x, beta: float = 0.99999, axis: str | None = None):
+        """Fold a batch of returns into the moments (one batch counts as one update).
+        ``axis``: the batch is split over this mesh axis (equal parts): the moments are
+        those of the whole batch."""
+        m, m2 = jnp.mean(x), jnp.mean(x**2)
+        if axis is not None:
+            m, m2 = jax.lax.pmean((m, m2), axis)
         return ValueNorm(
-            beta * self.mean + (1 - beta) * jnp.mean(x),
-            beta * self.mean_sq + (1 - beta) * jnp.mean(x**2),
+            beta * self.mean + (1 - beta) * m,
+            beta * self.mean_sq + (1 - beta) * m2,
             beta * self.debias + (1 - beta),
         )
 

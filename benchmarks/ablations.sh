@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# The ablations issue's results: the paper's four ablation families (Figs. 6, 7, 8, 10) on
+# predator-prey, 3 seeds x 2M steps per variant, the prey's exploitability at 3 points along
+# training by 3 best responses per snapshot at 2x its budget (`zacl ablate`).
+#
+#   bash benchmarks/ablations.sh [RUNS_DIR]     # default /work/runs
+#   LANES=1 bash benchmarks/ablations.sh        # only lane 1 (likewise LANES=2)
+#
+# Two lanes run side by side (one per core), in the background, each family after the
+# other: sampler then rescore, and metric then p_exp. Logs: RUNS_DIR/abl-lane-{1,2}.log.
+# Resumable: run it again after an interruption (e.g. `pkill -INT -f "zacl ablate"`, which
+# checkpoints the current piece) and every finished piece is kept, every interrupted one
+# continues from its checkpoint. Reports: RUNS_DIR/abl-FAMILY/ablate.md (rewritten after
+# every round of best responses, so partial results can be read at any time).
+# Cost on the 2-core VM: per variant ~6M training steps and ~72M best-response steps, so
+# roughly 1 h per variant with both lanes running: 13 variants, about 7 h in all.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUNS=${1:-/work/runs}
+ZACL=${ZACL:-$PWD/.venv/bin/zacl}
+ENV=${ENV_NAME:-predator-prey}
+mkdir -p "$RUNS"
+lane() {
+  local n=$1; shift
+  if pgrep -f "ablations-lane-$n" > /dev/null; then
+    echo "lane $n: already running"
+    return
+  fi
+  local cmds=""
+  for fam in "$@"; do
+    cmds+="\"$ZACL\" ablate $fam $ENV --seeds 3 --steps 2e6 --points 3 --br-seeds 3 "
+    cmds+="--br-mult 2 --out \"$RUNS/abl-$fam\" --no-progress || exit \$?; "
+  done
+  # the lane's name is in its command line, so a second call finds it running
+  nohup bash -c "$cmds" "ablations-lane-$n" >> "$RUNS/abl-lane-$n.log" 2>&1 &
+  echo "lane $n ($*): started (log $RUNS/abl-lane-$n.log)"
+}
+case ${LANES:-1,2} in *1*) lane 1 sampler rescore ;; esac
+case ${LANES:-1,2} in *2*) lane 2 metric p_exp ;; esac

@@ -1,0 +1,52 @@
+"""One seed on one device against one seed's envs split over every host device
+(``--set devices=N --set shard=envs``), interleaved in one process.
+
+    python benchmarks/data_parallel_speed.py [--env predator-prey] [--devices 2] [--rounds 2]
+
+Times the host loop's compiled chunk (as ``zacl bench``) for ``mappo`` and ``zacl`` with the
+env's defaults, one seed, each way, round after round, and prints env steps/s and the
+ratio. Run it on a quiet machine: the split needs the cores the devices stand for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--env", default="predator-prey")
+    ap.add_argument("--devices", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--algos", default="mappo,zacl")
+    a = ap.parse_args()
+    from zacl.bench import expose_host_devices
+
+    expose_host_devices(a.devices)
+    import jax
+
+    from zacl.bench import train_steps_per_second
+
+    assert len(jax.devices()) >= a.devices, jax.devices()
+    ways = {"1 device": {}, f"{a.devices} devices, shard=envs":
+            {"devices": a.devices, "shard": "envs"}}
+    figs = {(algo, w): [] for algo in a.algos.split(",") for w in ways}
+    for r in range(a.rounds):
+        for algo in a.algos.split(","):
+            for w, over in ways.items():
+                sps = train_steps_per_second(a.env, algo, 10, 3, **over)["sps"]
+                figs[(algo, w)].append(sps)
+                print(f"round {r + 1}: {algo:<6} {w:<22} {sps:10,.0f} env steps/s", flush=True)
+    print(f"{a.env}, one seed, env steps/s (median of {a.rounds} rounds), jax "
+          f"{jax.__version__}:")
+    for algo in a.algos.split(","):
+        base = statistics.median(figs[(algo, "1 device")])
+        for w in ways:
+            med = statistics.median(figs[(algo, w)])
+            print(f"  {algo:<6} {w:<22} {med:10,.0f}   x{med / base:.2f}")
+
+
+if __name__ == "__main__":
+    main()

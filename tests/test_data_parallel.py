@@ -1,0 +1,166 @@
+"""One seed over several devices (``--set devices=N --set shard=envs``): each device rolls out
+its share of the envs and the update averages gradients and batch statistics over them.
+
+Checked in a subprocess with two host devices (XLA's device count is fixed when JAX starts):
+
+- the data-parallel PPO update on a rollout split over two devices equals the one-device
+  update on the whole rollout (full-batch minibatches, so only float summation order can
+  differ): the gradients, value normaliser and advantage normalisation are those of the
+  whole batch;
+- after training iterations every leaf that should be the same on all devices (networks,
+  optimisers, normalisers, the curriculum's buffer, the iteration) is bit-identical on
+  both, while the envs' states differ between the devices' shares;
+- a best response (one team frozen, played from a pool) runs the same way;
+- the host loop trains, checkpoints and resumes exactly with it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from zacl.config import ConfigError, TrainConfig, apply_overrides
+from zacl.trainer import Trainer
+
+FAST = ["num_envs=8", "rollout_len=16", "epochs=1", "minibatches=1", "hidden=16",
+        "capacity=64", "max_insert=16", "delta=0.3", "iters_per_call=3", "checkpoint_every=1",
+        "env.horizon=12"]
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    import jax, jax.numpy as jnp, numpy as np
+    from jax.sharding import Mesh, PartitionSpec as P
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.envs import make
+    from zacl.train import Run, train, load_run, load_state
+    from zacl.trainer import Trainer
+    assert len(jax.devices()) == 2, jax.devices()
+    fast, out_dir = json.loads(sys.argv[1]), sys.argv[2]
+    res = {}
+
+    # 1. the sharded update equals the one-device update on the whole rollout
+    one_cfg = apply_overrides(TrainConfig(algo="zacl"), fast)
+    two_cfg = apply_overrides(TrainConfig(algo="zacl"), fast + ["devices=2", "shard=envs"])
+    env = make(one_cfg.env, **one_cfg.env_kwargs)
+    one, two = Trainer(env, one_cfg), Trainer(env, two_cfg)
+    assert two.learner.B == 4 and two.B == 8
+    ts = one.init(jax.random.PRNGKey(3))
+    for _ in range(2):  # moved networks and normalisers, a non-trivial rollout
+        ts, _ = jax.jit(one.iterate)(ts)
+    _, traj, _ = jax.jit(one.rollout)(ts, jax.random.PRNGKey(5))
+    key = jax.random.PRNGKey(7)
+    ref, ref_m, _ = jax.jit(one.learner.update)(ts, traj, key)
+    mesh = Mesh(np.array(jax.devices()), ("envs",))
+    env_fields = ("env_state", "obs", "ep_return", "fresh")
+    ts_spec = ts.replace(**{f: jax.tree.map(lambda _: P("envs"), getattr(ts, f))
+                            for f in env_fields})
+    ts_spec = jax.tree.map(lambda x: x if isinstance(x, P) else P(), ts_spec,
+                           is_leaf=lambda x: isinstance(x, P))
+    traj_spec = jax.tree.map(lambda _: P(None, "envs"), traj)
+    upd = jax.shard_map(lambda s, t, k: two.learner.update(s, t, k)[:2], mesh=mesh,
+                        in_specs=(ts_spec, traj_spec, P()), out_specs=(ts_spec, P()),
+                        check_vma=False)
+    got, got_m = jax.jit(upd)(ts, traj, key)
+    learned = lambda s: (s.actor_params, s.critic_params, s.actor_opt, s.critic_opt, s.vnorm)
+    diffs = [float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b))))
+             for a, b in zip(jax.tree.leaves(learned(ref)), jax.tree.leaves(learned(got)))]
+    moved = [float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b))))
+             for a, b in zip(jax.tree.leaves(ts.actor_params), jax.tree.leaves(ref.actor_params))]
+    res["update_max_diff"] = max(diffs)
+    res["update_moved"] = max(moved)
+    res["loss_diff"] = abs(float(ref_m["predator/value_loss"])
+                           - float(got_m["predator/value_loss"]))
+
+    # 2. after iterations of the sharded chunk, the shared leaves are the same on both devices
+    run = Run(apply_overrides(TrainConfig(algo="zacl"), fast + ["devices=2", "shard=envs",
+                                                               "minibatches=2"]), 2, 10**6, "/x")
+    s = run.init_state()
+    assert s.env_state.pos.sharding.spec == P(None, "envs"), s.env_state.pos.sharding
+    f = run.chunk_fn()
+    s, metrics, done = f(s, 3)
+    assert int(done) == 3
+    shared, split_differs = [], []
+    for name in ("actor_params", "critic_params", "actor_opt", "critic_opt", "vnorm",
+                 "buffer", "iteration", "key"):
+        for x in jax.tree.leaves(getattr(s, name)):
+            a, b = (np.asarray(sh.data) for sh in x.addressable_shards)
+            shared.append(bool(np.array_equal(a, b)))
+    a, b = (np.asarray(sh.data) for sh in s.env_state.pos.addressable_shards)
+    res["shared_same"] = all(shared)
+    res["n_shared"] = len(shared)
+    res["env_halves_differ"] = not np.array_equal(a, b)
+    res["buffer_size"] = float(np.asarray(metrics["buffer/size"])[0, -1])
+    res["episodes"] = float(np.asarray(metrics["episodes"])[0].sum())
+
+    # 2b. a best response (the prey frozen, played from a pool) splits its envs the same way
+    run = Run(apply_overrides(TrainConfig(algo="mappo"), fast + ["devices=2", "shard=envs",
+                                                                "groups=2"]),
+              1, 10**6, "/x", frozen=(1, 1))
+    s = run.init_state()
+    s, metrics, done = run.chunk_fn()(s, 2)
+    same = [bool(np.array_equal(*(np.asarray(sh.data) for sh in x.addressable_shards)))
+            for x in jax.tree.leaves((s.actor_params, s.critic_params, s.pools))]
+    res["frozen_shared_same"] = all(same) and int(done) == 2
+    res["frozen_prey_unchanged"] = all(
+        np.array_equal(np.asarray(a), np.asarray(b)) for a, b in
+        zip(jax.tree.leaves(s.actor_params[1]), jax.tree.leaves(run.init_state().actor_params[1])))
+
+    # 3. the host loop: 4 iterations, resumed to 8, equals 8 in one go
+    spi = 8 * 16
+    cfg = apply_overrides(TrainConfig(algo="zacl"), fast + ["devices=2", "shard=envs"])
+    train(Run(cfg, 1, 4 * spi, out_dir + "/a"), progress=False, evaluate=False)
+    train(load_run(out_dir + "/a", 8 * spi), resume=True, progress=False, evaluate=False)
+    train(Run(cfg, 1, 8 * spi, out_dir + "/b"), progress=False, evaluate=False)
+    ta, ma = load_state(load_run(out_dir + "/a"))
+    tb, mb = load_state(load_run(out_dir + "/b"))
+    assert ma["iteration"] == mb["iteration"] == 8
+    res["resume_exact"] = all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
+                              zip(jax.tree.leaves(ta), jax.tree.leaves(tb)))
+    print(json.dumps(res))
+""")
+
+
+def test_one_seed_over_two_devices(tmp_path):
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    r = subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(FAST), str(tmp_path)],
+                       env=env, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["update_moved"] > 1e-4, res  # the update did something to compare
+    assert res["update_max_diff"] < 1e-5, res
+    assert res["loss_diff"] < 1e-5, res
+    assert res["shared_same"] and res["n_shared"] > 20, res
+    assert res["env_halves_differ"], res
+    assert res["buffer_size"] > 0 and res["episodes"] > 0, res
+    assert res["resume_exact"], res
+    assert res["frozen_shared_same"] and res["frozen_prey_unchanged"], res
+
+
+@pytest.mark.parametrize("algo", ["fsp", "pfsp", "psro"])
+def test_shard_envs_refuses_pool_schemes(algo):
+    from zacl.envs import make
+
+    cfg = apply_overrides(TrainConfig(algo=algo), FAST + ["devices=2", "shard=envs"])
+    with pytest.raises(ConfigError, match="shard"):
+        Trainer(make(cfg.env, **cfg.env_kwargs), cfg)
+
+
+def test_shard_envs_needs_envs_divisible_by_devices():
+    from zacl.envs import make
+
+    cfg = apply_overrides(TrainConfig(), FAST + ["num_envs=9", "devices=2", "shard=envs"])
+    with pytest.raises(ConfigError, match="num_envs"):
+        Trainer(make(cfg.env, **cfg.env_kwargs), cfg)
+
+
+def test_shard_must_be_seeds_or_envs():
+    from zacl.config import validate
+
+    with pytest.raises(ConfigError, match="shard"):
+        validate(apply_overrides(TrainConfig(), ["shard=batch"]))
