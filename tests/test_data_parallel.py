@@ -142,6 +142,33 @@ def test_one_seed_over_two_devices(tmp_path):
     assert res["frozen_shared_same"] and res["frozen_prey_unchanged"], res
 
 
+HANG = textwrap.dedent("""
+    import jax
+    from zacl.config import TrainConfig
+    from zacl.train import Run
+    cfg = TrainConfig.for_env("predator-prey", "zacl", devices=2, shard="envs")
+    jax.block_until_ready(Run(cfg, 1, 10**6, "").init_state())
+    print("initialised")
+""")
+
+
+def test_two_device_initialisation_with_paper_networks_returns():
+    """The paper's 64-64 networks with 3 critics per team, initialised on two devices at
+    once: with the critic members' orthogonal initialisers vmapped (batched QR on the
+    shared intra-op thread pool) this never returned on the 2-core VM (two processes, each
+    stuck in its first initialisation; after the fix 8 of 8 returned in 11-17 s). In a
+    subprocess with a time limit, so a hang fails the test instead of stalling the
+    suite."""
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    try:
+        r = subprocess.run([sys.executable, "-c", HANG], env=env, capture_output=True,
+                           text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        pytest.fail("two-device initialisation did not return in 300 s (init deadlock)")
+    assert r.returncode == 0 and "initialised" in r.stdout, r.stderr[-3000:]
+
+
 @pytest.mark.parametrize("algo", ["fsp", "pfsp", "psro"])
 def test_shard_envs_refuses_pool_schemes(algo):
     from zacl.envs import make

@@ -745,8 +745,27 @@ def _checkpoint_iteration(run) -> int:
     return int(np.asarray(read_checkpoint(run)[1]["iteration"]))
 
 
+def _expose_requested_devices(args) -> None:
+    """``--set devices=N`` on a CPU: expose the cores as N host devices before JAX starts
+    (it reads XLA_FLAGS once), so the option works without setting XLA_FLAGS by hand. An
+    XLA_FLAGS that already names a device count is left alone."""
+    n = 1
+    for kv in getattr(args, "set", None) or []:
+        key, _, value = kv.partition("=")
+        if key.strip() == "devices":
+            try:
+                n = int(value)
+            except ValueError:
+                return  # the config's validation names the bad value
+    if n > 1:
+        from zacl.bench import expose_host_devices
+
+        expose_host_devices(n)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    _expose_requested_devices(args)
     if args.command == "train":
         return _train(args)
     if args.command == "table1":

@@ -108,12 +108,11 @@ class Run:
 
     # ---- pure parts, batched over seeds ---------------------------------------------------
     def init_state(self):
-        # One seed at a time, then stacked: with jax 0.10 the initialisation vmapped over
-        # seeds never returned for hide-and-seek with 3 critics per team (XLA:CPU, all
-        # threads idle); one compiled init serves every seed. Each seed's init finishes
-        # before the next starts: two in flight at once (asynchronous dispatch) hung the
-        # same way once for Ramp-Use with the easy prior while another process loaded the
-        # cores (all threads idle in the stack that waited for them).
+        # One seed at a time, then stacked, each finished before the next starts: these
+        # hangs (all threads idle) were batched QR factorisations of the orthogonal
+        # initialisers waiting on XLA:CPU's thread pool (zacl.networks.mlp.init_members,
+        # which now initialises critic members one by one); vmapping seeds or two inits in
+        # flight put more of them in flight at once.
         init = jax.jit(self._seed_init())
         per_seed = [jax.block_until_ready(init(jax.random.PRNGKey(self.cfg.seed + s)))
                     for s in range(self.seeds)]

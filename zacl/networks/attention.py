@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zacl.networks.mlp import FeedForwardPolicy
+from zacl.networks.mlp import FeedForwardPolicy, init_members
 
 Layout = tuple[tuple[str, int, int], ...]
 
@@ -237,7 +237,7 @@ class EntityCriticEnsemble:
 
     def init(self, key):
         x = jnp.zeros((1, self.in_dim), jnp.float32)
-        return jax.vmap(lambda k: self.net.init(k, x))(jax.random.split(key, self.m))
+        return init_members(lambda k: self.net.init(k, x), key, self.m)
 
     def apply_one(self, params, x, mask=None):
         """One member: (..., in_dim) -> (...). ``mask``: (..., num_entities) bool or None."""

@@ -68,6 +68,19 @@ class Actor(FeedForwardPolicy):
 
 
 
+def init_members(init, key, m: int):
+    """``m`` members' parameters, ``init(k)`` for each of ``split(key, m)``, stacked on axis 0.
+
+    One member at a time, not ``jax.vmap(init)``: vmapped, the orthogonal initialisers
+    become batched QR factorisations, which jaxlib's LAPACK kernels spread over XLA:CPU's
+    intra-op thread pool and then wait for on a pool thread. With several such kernels in
+    flight on a 2-core machine every pool thread ends up waiting, and the program never
+    returns (seen three times: all threads idle in ``lapack_sgeqrf_ffi`` /
+    ``ParallelBatchMap``). The members' values are the same either way."""
+    members = [init(k) for k in jax.random.split(key, m)]
+    return jax.tree.map(lambda *x: jnp.stack(x), *members)
+
+
 class CriticEnsemble:
     """``m`` value networks on the global state, parameters stacked on axis 0."""
 
@@ -77,7 +90,7 @@ class CriticEnsemble:
 
     def init(self, key):
         x = jnp.zeros((1, self.in_dim), jnp.float32)
-        return jax.vmap(lambda k: self.net.init(k, x))(jax.random.split(key, self.m))
+        return init_members(lambda k: self.net.init(k, x), key, self.m)
 
     def apply_one(self, params, x):
         """One member: (..., in_dim) -> (...)."""
