@@ -108,11 +108,12 @@ class Run:
 
     # ---- pure parts, batched over seeds ---------------------------------------------------
     def init_state(self):
-        # One seed at a time, then stacked, each finished before the next starts: these
-        # hangs (all threads idle) were batched QR factorisations of the orthogonal
-        # initialisers waiting on XLA:CPU's thread pool (zacl.networks.mlp.init_members,
-        # which now initialises critic members one by one); vmapping seeds or two inits in
-        # flight put more of them in flight at once.
+        # One seed at a time, then stacked, each finished before the next starts. Inits
+        # used to hang here (all threads idle); the one caught in a native stack was the
+        # batched QR of the critic members' orthogonal initialisers waiting on XLA:CPU's
+        # own thread pool (see zacl.networks.mlp.init_members, which now initialises the
+        # members one by one). Vmapped seeds or two inits in flight put more such kernels
+        # in flight at once.
         init = jax.jit(self._seed_init())
         per_seed = [jax.block_until_ready(init(jax.random.PRNGKey(self.cfg.seed + s)))
                     for s in range(self.seeds)]
