@@ -1,0 +1,184 @@
+"""zacl's MAPPO and ZACL against JaxMARL's IPPO on simple_tag, side by side, interleaved.
+
+    python benchmarks/vs_jaxmarl.py --jaxmarl-src PATH [--rounds 3] [--venv DIR]
+
+PATH is a checkout of https://github.com/FLAIROx/JaxMARL (or its file
+``baselines/IPPO/ippo_ff_mpe.py``); nothing of it is copied into zacl. The script makes its
+own venv (default ``~/.cache/zacl-vs-jaxmarl/venv``) with ``jaxmarl[algs]==0.2.0`` and the
+jax that zacl runs on, so JaxMARL's older pins never touch zacl's environment.
+
+Matched settings (issue 14): 100 envs x 80 steps per iteration, 4 epochs, 2 minibatches,
+64-64 tanh MLPs, lr 5e-4, one seed, 10 iterations per compiled call, the best of 3 calls
+after a warm-up call (compile time apart). JaxMARL's script is run as shipped but for two
+things it cannot run without: simple_tag's agents see observations of two sizes (16 and
+14), which its ``batchify`` cannot stack, so they are zero-padded to 16; and its per-update
+``io_callback`` to wandb is dropped (it deadlocks inside vmap/jit on the CPU, and logs
+nothing we time). Each figure comes from a fresh process; the methods take turns, round
+after round, so a change in the machine's load falls on all of them. Run it on a quiet
+machine. Not part of CI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+JAXMARL = "jaxmarl[algs]==0.2.0"
+ENVS, STEPS, ITERS, REPEATS = 100, 80, 10, 3
+IPPO_CONFIG = {  # ippo_ff_mpe.yaml's keys, at the matched settings
+    "ENV_NAME": "MPE_simple_tag_v3", "ENV_KWARGS": {}, "NUM_ENVS": ENVS, "NUM_STEPS": STEPS,
+    "TOTAL_TIMESTEPS": ENVS * STEPS * ITERS, "UPDATE_EPOCHS": 4, "NUM_MINIBATCHES": 2,
+    "LR": 5e-4, "GAMMA": 0.99, "GAE_LAMBDA": 0.95, "CLIP_EPS": 0.2, "ENT_COEF": 0.01,
+    "VF_COEF": 0.5, "MAX_GRAD_NORM": 0.5, "ACTIVATION": "tanh", "ANNEAL_LR": False,
+    "SEED": 0, "NUM_SEEDS": 1,
+}
+ZACL_WAYS = {  # label: (algo, --set overrides)
+    "zacl MAPPO": ("mappo", {}),
+    "zacl ZACL": ("zacl", {}),
+    "zacl ZACL, envs over 2 devices": ("zacl", {"devices": 2, "shard": "envs"}),
+}
+
+
+def _best(fn, state, repeats: int):
+    """The fastest of ``repeats`` calls of ``fn`` (each blocked on), in seconds."""
+    import jax
+
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(state))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def worker_ippo(src: Path) -> dict:
+    """JaxMARL's IPPO-FF (its ``make_train``) at the matched settings, in JaxMARL's venv."""
+    import importlib.util
+
+    os.environ.setdefault("WANDB_MODE", "disabled")
+    import jax
+    import jax.experimental
+    import jax.numpy as jnp
+
+    jax.experimental.io_callback = lambda *a, **k: None  # the dropped logging callback
+    spec = importlib.util.spec_from_file_location("jaxmarl_ippo_ff_mpe", src)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+
+    def batchify_padded(x: dict, agent_list, num_actors):
+        width = max(x[a].shape[-1] for a in agent_list)
+        rows = [jnp.pad(x[a], [(0, 0)] * (x[a].ndim - 1) + [(0, width - x[a].shape[-1])])
+                for a in agent_list]
+        return jnp.stack(rows).reshape((num_actors, -1))
+
+    mod.batchify = batchify_padded
+    train = jax.jit(mod.make_train(dict(IPPO_CONFIG)))
+    key = jax.random.PRNGKey(0)
+    t = time.perf_counter()
+    compiled = train.lower(key).compile()
+    compile_s = time.perf_counter() - t
+    jax.block_until_ready(compiled(key))  # warm-up, as zacl's
+    dt = _best(compiled, key, REPEATS)
+    return {"sps": ENVS * STEPS * ITERS / dt, "compile_s": compile_s, "jax": jax.__version__}
+
+
+def worker_zacl(algo: str, overrides: dict) -> dict:
+    """zacl's training chunk at the matched settings (``zacl bench``'s timing)."""
+    if overrides.get("devices"):
+        from zacl.bench import expose_host_devices
+
+        expose_host_devices(int(overrides["devices"]))
+    import jax
+
+    from zacl.bench import train_steps_per_second
+
+    r = train_steps_per_second("predator-prey", algo, ITERS, REPEATS, num_envs=ENVS,
+                               rollout_len=STEPS, epochs=4, minibatches=2, hidden=(64, 64),
+                               lr=5e-4, **overrides)
+    return {"sps": r["sps"], "compile_s": r["compile_s"], "jax": jax.__version__}
+
+
+def _venv(path: Path) -> Path:
+    """JaxMARL's venv, made on first use with the jax version this process runs."""
+    py = path / "bin" / "python"
+    if py.exists():
+        return py
+    import jax
+
+    print(f"making {path} with {JAXMARL} and jax=={jax.__version__} (once) ...", flush=True)
+    subprocess.run([sys.executable, "-m", "venv", str(path)], check=True)
+    subprocess.run([str(py), "-m", "pip", "install", "-q", JAXMARL, f"jax=={jax.__version__}",
+                    f"jaxlib=={jax.__version__}"], check=True)
+    return py
+
+
+def _measure(cmd: list[str]) -> dict:
+    """One figure from a fresh process (its last stdout line is the JSON result)."""
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)  # each worker sets its own device count
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed (exit {p.returncode}):\n{p.stderr[-3000:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--jaxmarl-src", type=Path,
+                    help="JaxMARL checkout, or its baselines/IPPO/ippo_ff_mpe.py")
+    ap.add_argument("--venv", type=Path,
+                    default=Path.home() / ".cache" / "zacl-vs-jaxmarl" / "venv")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--json", type=Path, help="also write every figure here")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.worker == "ippo":
+        print(json.dumps(worker_ippo(a.jaxmarl_src)))
+        return
+    if a.worker:
+        algo, over = ZACL_WAYS[a.worker]
+        print(json.dumps(worker_zacl(algo, over)))
+        return
+    if a.jaxmarl_src is None:
+        ap.error("--jaxmarl-src is needed (git clone https://github.com/FLAIROx/JaxMARL)")
+    src = a.jaxmarl_src
+    if src.is_dir():
+        src = src / "baselines" / "IPPO" / "ippo_ff_mpe.py"
+    if not src.is_file():
+        ap.error(f"{src} is not a file: pass a JaxMARL checkout or its ippo_ff_mpe.py")
+    py = _venv(a.venv)
+    me = str(Path(__file__).resolve())
+    ways = {"JaxMARL IPPO": [str(py), me, "--worker", "ippo", "--jaxmarl-src", str(src)]}
+    ways |= {w: [sys.executable, me, "--worker", w] for w in ZACL_WAYS}
+    figs: dict[str, list[dict]] = {w: [] for w in ways}
+    for r in range(a.rounds):
+        for w, cmd in ways.items():
+            figs[w].append(_measure(cmd))
+            f = figs[w][-1]
+            print(f"round {r + 1}: {w:<32} {f['sps']:10,.0f} env steps/s "
+                  f"(compiled in {f['compile_s']:.0f} s, jax {f['jax']})", flush=True)
+    med = {w: statistics.median(f["sps"] for f in fs) for w, fs in figs.items()}
+    base = med["JaxMARL IPPO"]
+    print(f"\nsimple_tag / predator-prey, {ENVS} envs x {STEPS} steps, one seed, env steps/s "
+          f"(median of {a.rounds} rounds, each the best of {REPEATS} calls):")
+    for w, m in med.items():
+        print(f"  {w:<32} {m:10,.0f}   x{m / base:.2f} of JaxMARL IPPO")
+    targets = [("zacl ZACL >= 1.5x JaxMARL IPPO", med["zacl ZACL"] / base, 1.5),
+               ("zacl ZACL (envs over 2 devices) >= 1.5x", med["zacl ZACL, envs over 2 devices"]
+                / base, 1.5),
+               ("zacl MAPPO >= 2x JaxMARL IPPO", med["zacl MAPPO"] / base, 2.0),
+               ("zacl ZACL / MAPPO >= 0.6", med["zacl ZACL"] / med["zacl MAPPO"], 0.6)]
+    for name, x, goal in targets:
+        print(f"  target {name}: x{x:.2f}, {'met' if x >= goal else 'not met'}")
+    if a.json:
+        a.json.write_text(json.dumps({"figures": figs, "median": med}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
