@@ -41,6 +41,9 @@ CASES = {
                                        "psro_eval_episodes=2"], 8, None),
     "rnad": ("predator-prey", "rnad", ["rnad_reg_every=2"], 4, None),
     "exploit": ("predator-prey", "mappo", ["groups=2"], 4, 1),
+    "lstm-zacl": ("predator-prey", "zacl", ["network=mlp_lstm", "chunk_len=8"], 4, None),
+    "hns-zacl": ("hide-and-seek", "zacl", [], 3, None),
+    "gmm": ("predator-prey", "zacl", ["sampler=gmm"], 4, None),
 }
 
 

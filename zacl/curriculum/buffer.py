@@ -78,6 +78,39 @@ def _sq_dists(a, b):
     return jnp.maximum(d2, 0.0)
 
 
+def _far_in_priority_order(buf: StateBuffer, vecs, ok, u, delta2, c: int):
+    """Which candidates are known to pass the distance test (``ok`` and farther than
+    ``sqrt(delta2)`` from every stored state), tested in blocks of ``2 c`` in order of
+    decreasing priority ``u`` until ``c`` have passed or all were tested.
+
+    Only the ``c`` far candidates of highest priority can enter, so the candidates left
+    untested (all of lower priority than ``c`` that passed) never matter: the top ``c`` of
+    ``where(far, u, -1)`` are the same as with every candidate tested, ties included
+    (``top_k`` orders equal priorities by index here as there). It spares most of the
+    (N, capacity) distance matrix: at predator-prey's defaults N = 8000 candidates offer
+    256 places, and the first block usually fills them."""
+    n = vecs.shape[0]
+    k = min(n, 2 * c)
+    blocks = -(-n // k)
+    _, order = jax.lax.top_k(u, n)  # decreasing priority, equal ones by index
+    order = jnp.concatenate([order, jnp.zeros((blocks * k - n,), order.dtype)])
+
+    def more(carry):
+        b, passed, _ = carry
+        return (b < blocks) & (passed < c)
+
+    def test(carry):
+        b, passed, far = carry
+        ids = jax.lax.dynamic_slice(order, (b * k,), (k,))
+        real = b * k + jnp.arange(k) < n
+        d2 = jnp.where(buf.valid[None, :], _sq_dists(vecs[ids], buf.vecs), jnp.inf)
+        f = real & ok[ids] & (jnp.min(d2, axis=1) > delta2)
+        return b + 1, passed + jnp.sum(f.astype(jnp.int32)), far.at[ids].max(f)
+
+    init = (jnp.int32(0), jnp.int32(0), jnp.zeros((n,), bool))
+    return jax.lax.while_loop(more, test, init)[2]
+
+
 def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert: int,
            mask=None, now=0):
     """Offer N candidates (``states`` leaves with leading N, ``vecs`` (N, d)).
@@ -94,10 +127,11 @@ def insert(buf: StateBuffer, key, states, vecs, scores, delta: float, max_insert
     c = min(max_insert, n)
     delta2 = jnp.float32(delta) ** 2
     ok = jnp.ones((n,), bool) if mask is None else mask
-    d2 = jnp.where(buf.valid[None, :], _sq_dists(vecs, buf.vecs), jnp.inf)
-    far = ok & (jnp.min(d2, axis=1) > delta2)
-    # Up to c far-enough candidates, in random order.
-    prio = jnp.where(far, jax.random.uniform(key, (n,)), -1.0)
+    # Up to c far-enough candidates, in random order: the c with the highest priority u
+    # among those farther than delta from every stored state.
+    u = jax.random.uniform(key, (n,))
+    far = _far_in_priority_order(buf, vecs, ok, u, delta2, c)
+    prio = jnp.where(far, u, -1.0)
     top_p, idx = jax.lax.top_k(prio, c)
     chosen = top_p >= 0.0
     cv = vecs[idx]

@@ -287,11 +287,10 @@ class Learner:
 
         def step(carry, xs):
             env_state, obs, ep_ret, stats, hidden, start = carry
-            k, t = xs
-            k_act, k_reset, k_env = jax.random.split(k, 3)
+            k, t, resets, used = xs
+            k_act, _, k_env = jax.random.split(k, 3)
             actions, logp, logits, actors_h = self.act_step(ts.actor_params, k_act, obs,
                                                             opp_params, hidden["actors"], start)
-            resets, used = starts(k_reset)
             res = vstep(jax.random.split(k_env, self.B), env_state, actions, resets)
             done = res.terminated | res.truncated
             ep_ret = ep_ret + res.reward
@@ -337,8 +336,14 @@ class Learner:
                   "info": {k: jnp.zeros(()) for k in info_spec if not k.startswith("ep/")},
                   "ep_info": {k: jnp.zeros(()) for k in info_spec if k.startswith("ep/")}}
         carry0 = (env_state, obs, ts.ep_return, stats0, ts.hidden, ts.fresh)
+        # Every step's candidate starts, drawn before the loop in one batched call (T, B, ...):
+        # the same draws as one call per step (each step's own key), at a fraction of the
+        # cost (predator-prey's rho_0 is a rejection loop, which then runs once, not T times).
+        keys = jax.random.split(key, self.T)
+        step_resets, step_used = jax.vmap(starts)(
+            jax.vmap(lambda k: jax.random.split(k, 3)[1])(keys))
         (env_state, obs, ep_ret, stats, hidden, _), traj = jax.lax.scan(
-            step, carry0, (jax.random.split(key, self.T), jnp.arange(self.T)))
+            step, carry0, (keys, jnp.arange(self.T), step_resets, step_used))
         stats["info"] = jax.tree.map(lambda x: x / self.T, stats["info"])
         fresh = traj.terminated[-1] | traj.truncated[-1]
         return (env_state, obs, ep_ret, fresh, hidden), traj, stats
