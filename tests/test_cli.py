@@ -241,8 +241,9 @@ def test_table1_checks_the_team_and_the_best_responses_first(monkeypatch, tmp_pa
         table1(str(out), steps=200_000, seeds=1, progress=False, log=lambda _: None)
     assert not out.exists()
     # every method's best response was configured, PSRO's against its whole population
-    assert calls == [("zacl", 1), ("selfplay", 1), ("fsp", 1), ("pfsp", 1), ("rnad", 1),
-                     ("psro", 4)]
+    # (FSP and PFSP both as their pool's mixture, 20 snapshots, and as their latest policy)
+    assert calls == [("zacl", 1), ("selfplay", 1), ("fsp", 20), ("fsp", 1), ("pfsp", 1),
+                     ("pfsp", 20), ("rnad", 1), ("psro", 4)]
 
 
 def test_out_hints_lead_somewhere(tiny_run, capsys, tmp_path):

@@ -98,3 +98,70 @@ def test_compare_checks_everything_before_training(tmp_path):
         with pytest.raises(ConfigError, match=match):
             cmp.compare(str(out), **args)
         assert not out.exists()
+
+
+# ---- zacl table1: budgets, the best-response protocol, both FSP policies -----------------
+
+def _fake_run_dir(path, total_steps):
+    os.makedirs(path)
+    with open(os.path.join(path, "config.json"), "w") as f:
+        json.dump({"total_steps": total_steps}, f)
+
+
+@pytest.mark.parametrize("algo, made_for, asked, refused", [
+    ("psro", 96_000, 192_000, True),  # PSRO plans its generations over its budget
+    ("psro", 192_000, 96_000, True),
+    ("zacl", 192_000, 96_000, True),  # a run cannot be shortened
+])
+def test_table1_never_reuses_a_run_made_for_another_budget(algo, made_for, asked, refused,
+                                                           tmp_path):
+    from zacl.config import TrainConfig
+    from zacl.experiments.table1 import _plan_training
+
+    d = str(tmp_path / algo)
+    _fake_run_dir(d, made_for)
+    with pytest.raises(ConfigError, match=f"trained for {made_for:,} env steps per seed, not "
+                                          f"{asked:,}"):
+        _plan_training(TrainConfig.for_env("predator-prey", algo), 1, asked, d)
+
+
+def test_table1_refuses_bad_best_response_options_before_training(tmp_path):
+    from zacl.experiments.table1 import table1
+
+    with pytest.raises(ConfigError, match="--br-seeds"):
+        table1(str(tmp_path / "t"), steps=20_000, seeds=1, br_seeds=0, progress=False,
+               log=lambda _: None)
+    assert not (tmp_path / "t").exists()
+
+
+@pytest.mark.slow  # trains 2 methods and 6 best responses; run with -m slow
+def test_table1_end_to_end_strongest_of_several_best_responses(tmp_path):
+    from zacl.experiments.table1 import table1
+
+    out = str(tmp_path / "t1")
+    kw = dict(steps=320, seeds=2, br_mult=1.0, br_seeds=2, methods=["selfplay", "fsp"],
+              overrides=TINY + ["groups=2", "snapshot_every=1"], progress=False,
+              log=lambda *a: None)
+    res = table1(out, **kw)
+    rows = {(r["key"], r["policy"]): r for r in res["rows"]}
+    assert set(rows) == {("selfplay", "latest"), ("fsp", "mixture"), ("fsp", "latest")}
+    assert rows[("fsp", "mixture")]["primary"] and not rows[("fsp", "latest")]["primary"]
+    for r in rows.values():
+        per = np.array(r["per_br_seed"])
+        assert per.shape == (2, 2)  # (BR seeds, training seeds)
+        assert r["per_seed"] == per.max(axis=0).tolist()  # the strongest BR per seed
+        assert r["ci"][0] <= r["mean"] <= r["ci"][1]
+        assert r["br_samples"] >= r["samples"]  # br_mult 1: as many as the method's own
+    assert "mixture" in rows[("fsp", "mixture")]["frozen_policy"]
+    for pol in ("mixture", "latest"):
+        for k in range(2):
+            assert os.path.isfile(os.path.join(out, "fsp", f"br-{pol}-{k}", "exploit.json"))
+    md = open(os.path.join(out, "table1.md")).read()
+    assert "95% bootstrap" in md and "FSP (latest)" in md
+    # the same command again trains nothing and gives the same table
+    calls = []
+    again = table1(out, **{**kw, "log": calls.append})
+    assert [r["per_br_seed"] for r in again["rows"]] == [r["per_br_seed"] for r in res["rows"]]
+    assert not any("best response" in c and "for" in c for c in calls), calls
+    with pytest.raises(ConfigError, match="cannot be shortened"):
+        table1(out, **{**kw, "steps": 160})

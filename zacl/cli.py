@@ -292,20 +292,27 @@ def build_parser() -> argparse.ArgumentParser:
         "table1", help="the paper's Table 1: train every method, measure the prey's "
         "exploitability", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Train ZACL, self-play, FSP, PFSP, R-NaD, PSRO and PSRO-3x on "
-        "predator-prey (seeds vmapped), freeze each prey, train a MAPPO best response and "
-        "write DIR/table1.md, DIR/table1.json, DIR/table1.png (and DIR/curves.png). "
-        "Running the same command again resumes where it stopped.",
-        epilog="examples:\n  zacl table1 --out runs/table1                 # 1M steps x 2 "
-        "seeds per method\n  zacl table1 --paper-budget --out runs/table1-15M  # 15M steps x "
-        "3 seeds, BR 15M")
+        "predator-prey (seeds vmapped), freeze each prey (FSP and PFSP both as their latest "
+        "policy and as their pool's mixture), train --br-seeds MAPPO best responses against "
+        "it for --br-mult times the method's own training samples, and write DIR/table1.md "
+        "(strongest best response per seed, mean and 95%% bootstrap interval, ZACL against "
+        "every method), DIR/table1.json, DIR/table1.png and DIR/curves.png. Running the same "
+        "command again resumes where it stopped.",
+        epilog="examples:\n  zacl table1 --out runs/table1                 # 1M steps x 3 "
+        "seeds per method, 3 BRs at 2x\n  zacl table1 --paper-budget --out runs/table1-15M  "
+        "# 15M steps x 3 seeds (PSRO-3x 45M)")
     tb.add_argument("--steps", type=_steps, default=None, metavar="N",
                     help="training env steps per method and seed (default 1e6; PSRO-3x gets 3N)")
-    tb.add_argument("--br-steps", type=_steps, default=None, metavar="N",
-                    help="best-response env steps (default: the training steps)")
+    tb.add_argument("--br-mult", type=float, default=2.0, metavar="X",
+                    help="best-response env steps as a multiple of the method's own training "
+                    "samples (default 2)")
+    tb.add_argument("--br-seeds", type=_positive_int, default=3, metavar="R",
+                    help="independent best responses per frozen policy; per training seed "
+                    "the strongest counts (default 3)")
     tb.add_argument("--seeds", type=_positive_int, default=None, metavar="S",
-                    help="seeds per method, vmapped (default 2; 3 with --paper-budget)")
+                    help="seeds per method, vmapped (default 3)")
     tb.add_argument("--paper-budget", action="store_true",
-                    help="the paper's budget: 15M steps, 3 seeds, 15M best-response steps")
+                    help="the paper's budget: 15M steps per seed (PSRO-3x 45M), 3 seeds")
     tb.add_argument("--methods", default=None, metavar="LIST",
                     help="comma-separated subset of: zacl,selfplay,fsp,pfsp,rnad,psro,psro3x")
     tb.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -556,7 +563,7 @@ def _table1(args) -> int:
 
     prog = "zacl table1"
     steps = args.steps or (PAPER_STEPS if args.paper_budget else DEFAULT_STEPS)
-    seeds = args.seeds or (3 if args.paper_budget else 2)
+    seeds = args.seeds or 3
     methods = None
     if args.methods:
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -566,8 +573,9 @@ def _table1(args) -> int:
             return _fail(prog, f"--methods: unknown {', '.join(bad)} (known: {', '.join(known)})")
     def run():
         validate(apply_overrides(TrainConfig(), args.set))
-        table1(args.out, steps=steps, seeds=seeds, br_steps=args.br_steps, methods=methods,
-               overrides=args.set, progress=not args.no_progress)
+        table1(args.out, steps=steps, seeds=seeds, br_mult=args.br_mult,
+               br_seeds=args.br_seeds, methods=methods, overrides=args.set,
+               progress=not args.no_progress)
 
     return _experiment(prog, args.out, run, lambda: format_table(args.out),
                        "table1.md, table1.json, table1.png, curves.png")

@@ -2,23 +2,37 @@
 
 For each method (ZACL, self-play, FSP, PFSP, R-NaD, PSRO, PSRO-3x) ``table1`` trains on
 predator-prey for ``steps`` env steps per seed (PSRO-3x: three times as many, as in the
-paper), freezes the prey (its latest policy; PSRO's Nash meta-strategy mixture), trains a
-MAPPO best-response predator team for ``br_steps`` and evaluates it on 1000 episodes per
-seed (:mod:`zacl.evaluation.exploit`). It writes
+paper), freezes the prey and trains ``br_seeds`` independent MAPPO best-response predator
+teams against it, each for ``br_mult`` times the method's own training samples (PSRO-3x's
+best responses get 3x as many as the others'), each evaluated on 1000 episodes per seed
+(:mod:`zacl.evaluation.exploit`). Per training seed the strongest best response counts
+(the exploitability is a maximum over responses; a weak one only bounds it from below).
 
-- ``OUT/table1.md``: mean and std over seeds of the best response's return (lower is
-  better), training samples per method (payoff-estimation steps included), the paper's
-  numbers beside ours;
-- ``OUT/table1.json``: the same, plus per-seed figures;
-- ``OUT/table1.png``: a bar chart of ours beside the paper's; ``OUT/curves.png``: the
-  training curves of every method.
+The frozen prey is what the method outputs: the latest policy for ZACL, self-play, R-NaD
+and PFSP (PFSP, as in AlphaStar's league, trains a main agent against a prioritised pool
+and deploys that agent), the Nash meta-strategy mixture for PSRO, and for FSP the uniform
+mixture of its snapshot pool (fictitious play converges in its average strategy, not in
+its latest best response). FSP and PFSP are measured both ways; the other way is a second
+row. It writes
 
-Every method's run lives in ``OUT/<method>`` and its best response in
-``OUT/<method>/exploit``. Everything that can be checked before training is checked for
-every method first (configs, PSRO's budget, the best responses' configs, the team name):
-a bad option fails in seconds and leaves ``OUT`` untouched. Running the same command again
-resumes: finished runs and best responses are kept, an interrupted training run continues
-from its checkpoint, and an interrupted best response is started again.
+- ``OUT/table1.md``: per method and frozen policy the mean over seeds of the strongest
+  best response's return (lower is better) with its 95% bootstrap interval, ranks beside
+  the paper's, training samples (payoff-estimation steps included), best-response
+  budget and how many best responses were still improving, and ZACL against every other
+  method (the interval of the difference; "tied" when it holds 0);
+- ``OUT/table1.json``: the same, plus every figure per best-response and training seed;
+- ``OUT/table1.png``: a bar chart of ours (95% intervals) beside the paper's;
+  ``OUT/curves.png``: the training curves of every method.
+
+Every method's run lives in ``OUT/<method>`` and its best responses in
+``OUT/<method>/br-<policy>-<r>``. Everything that can be checked before training is
+checked for every method first (configs, PSRO's budget, a run trained for another budget,
+the best responses' configs, the team name): a bad option fails in seconds and leaves
+``OUT`` untouched. Running the same command again resumes: finished runs and best
+responses are kept, interrupted ones continue from their checkpoints. A run made for
+another budget is never reused: PSRO plans its generations over its budget, so another
+``--steps`` is refused; another method's run is extended to a larger budget (resuming is
+exact) and refused for a smaller one.
 """
 
 from __future__ import annotations
@@ -28,127 +42,185 @@ import os
 import shutil
 import time
 
-from zacl.config import ConfigError, TrainConfig, apply_overrides, validate
+import numpy as np
 
-#: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds)
+from zacl.config import ConfigError, TrainConfig, apply_overrides, validate
+from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
+
+#: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), the
+#: frozen policies to measure (the first is the method's output, the row that is ranked)
 METHODS = (
-    ("zacl", "ZACL", "zacl", 1, 96.1, 7.6),
-    ("selfplay", "Self-play", "selfplay", 1, None, None),
-    ("fsp", "FSP", "fsp", 1, 114.9, 7.7),
-    ("pfsp", "PFSP", "pfsp", 1, 109.2, 10.1),
-    ("rnad", "R-NaD", "rnad", 1, 109.0, 7.6),
-    ("psro", "PSRO", "psro", 1, 306.4, 8.1),
-    ("psro3x", "PSRO (3x)", "psro", 3, 176.6, 9.2),
+    ("zacl", "ZACL", "zacl", 1, 96.1, 7.6, ("latest",)),
+    ("selfplay", "Self-play", "selfplay", 1, None, None, ("latest",)),
+    ("fsp", "FSP", "fsp", 1, 114.9, 7.7, ("mixture", "latest")),
+    ("pfsp", "PFSP", "pfsp", 1, 109.2, 10.1, ("latest", "mixture")),
+    ("rnad", "R-NaD", "rnad", 1, 109.0, 7.6, ("latest",)),
+    ("psro", "PSRO", "psro", 1, 306.4, 8.1, ("mixture",)),
+    ("psro3x", "PSRO (3x)", "psro", 3, 176.6, 9.2, ("mixture",)),
 )
 DEFAULT_STEPS = 1_000_000
 PAPER_STEPS = 15_000_000
+BR_SEED_OFFSET, BR_SEED_STRIDE = 100_000, 1000  # BR r of a method: seed + offset + r * stride
 
 
-def _plan_training(cfg, seeds, steps, out, measured):
+def _plan_training(cfg, seeds, steps, out):
     """What training ``out`` needs, built (and so checked) without writing anything:
-    ``("kept", summary, run)`` for a finished run (run None when its best response is
-    ``measured`` too: nothing is left to run), ``("resume", None, run)`` or
-    ``("new", None, run)``."""
-    from zacl.train import SUMMARY_FILE, Run, load_run
+    ``("kept", summary, run)`` for a run finished at this budget, ``("resume", None, run)``
+    or ``("new", None, run)``. A run made for another budget is refused (PSRO: any other;
+    the others: a larger one), never silently reused."""
+    from zacl.train import CONFIG_FILE, SUMMARY_FILE, Run, load_run
 
-    if os.path.isfile(os.path.join(out, SUMMARY_FILE)):
-        with open(os.path.join(out, SUMMARY_FILE)) as f:
-            summary = json.load(f)
-        if summary.get("env_steps", 0) >= steps or cfg.algo == "psro":
-            return "kept", summary, None if measured else load_run(out)
-    if os.path.isfile(os.path.join(out, "config.json")):  # a checkpoint, or none yet
+    if os.path.isfile(os.path.join(out, CONFIG_FILE)):
+        with open(os.path.join(out, CONFIG_FILE)) as f:
+            made_for = int(json.load(f).get("total_steps", 0))
+        if made_for != steps and (cfg.algo == "psro" or made_for > steps):
+            why = ("PSRO plans its generations over its budget" if cfg.algo == "psro"
+                   else "a run cannot be shortened")
+            raise ConfigError("--steps", f"{out} was trained for {made_for:,} env steps per "
+                              f"seed, not {steps:,} ({why}); use the same --steps or another "
+                              "--out")
+        summary = None
+        if os.path.isfile(os.path.join(out, SUMMARY_FILE)):
+            with open(os.path.join(out, SUMMARY_FILE)) as f:
+                summary = json.load(f)
+        if summary is not None and made_for == steps:
+            return "kept", summary, load_run(out)
         return "resume", None, load_run(out, steps)
     try:
         return "new", None, Run(cfg, seeds, steps, out)
     except (TypeError, ValueError) as e:
         if isinstance(e, ConfigError):
             raise
-        raise ConfigError("--set env.*", str(e)) from None
+        raise ConfigError("--steps" if "steps" in str(e) else "--set env.*", str(e)) from None
 
 
-def _preflight(out, chosen, env, team, steps, seeds, br_steps, overrides):
+def _br_dir(run_dir: str, policy: str, r: int) -> str:
+    return os.path.join(run_dir, f"br-{policy}-{r}")
+
+
+def _preflight(out, chosen, env, team, steps, seeds, br_mult, br_seeds, overrides):
     """Every check that does not need a trained policy, for every method, before any
-    training: each method's config, its run (PSRO's budget), the team, and the best
-    response's config and run. Raises ConfigError or RunDirError naming the method."""
-    from zacl.evaluation.exploit import EXPLOIT_FILE, br_config, frozen_capacity
+    training: each method's config, its run (PSRO's budget, a run made for another budget),
+    the team, and the best responses' configs and runs. Raises ConfigError or RunDirError
+    naming the method."""
+    from zacl.evaluation.exploit import br_config, frozen_capacity
     from zacl.train import Run, RunDirError
 
+    if br_seeds < 1 or br_mult <= 0:
+        raise ConfigError("--br-seeds", f"need --br-seeds >= 1 and --br-mult > 0, got "
+                          f"{br_seeds} and {br_mult}")
     plans = []
-    for key, label, algo, mult, paper, paper_std in chosen:
+    for key, label, algo, mult, paper, paper_std, policies in chosen:
         try:
             cfg = apply_overrides(TrainConfig.for_env(env, algo), overrides or [])
             validate(cfg)
             run_dir = os.path.join(out, key)
-            ex_dir = os.path.join(run_dir, "exploit")
-            measured = os.path.isfile(os.path.join(ex_dir, EXPLOIT_FILE))
-            state, summary, run = _plan_training(cfg, seeds, steps * mult, run_dir, measured)
-            if run is not None:
-                names = run.env.team_names
-                if team not in names:
-                    raise ConfigError("--team", f"{env} has teams {names[0]!r} and "
-                                      f"{names[1]!r}, not {team!r}")
-                if not measured:
-                    f = names.index(team)
-                    cap = frozen_capacity(run.trainer, f)
-                    Run(br_config(run.cfg, cap), run.seeds, br_steps, ex_dir, frozen=(f, cap))
+            state, summary, run = _plan_training(cfg, seeds, steps * mult, run_dir)
+            names = run.env.team_names
+            if team not in names:
+                raise ConfigError("--team", f"{env} has teams {names[0]!r} and "
+                                  f"{names[1]!r}, not {team!r}")
+            f = names.index(team)
+            br_steps = int(round(br_mult * steps * mult))
+            for policy in policies:
+                cap = frozen_capacity(run.trainer, f, policy)
+                Run(br_config(run.cfg, cap), run.seeds, br_steps, _br_dir(run_dir, policy, 0),
+                    frozen=(f, cap))
         except ConfigError as e:
             msg = str(e)[len(e.option) + 2:]
             raise ConfigError(e.option, f"method {key}: {msg}") from None
         except RunDirError as e:
             raise RunDirError(f"method {key}: {e}") from None
-        plans.append((key, label, algo, mult, paper, paper_std, run_dir, state, summary, run))
+        plans.append({"key": key, "label": label, "algo": algo, "mult": mult, "paper": paper,
+                      "paper_std": paper_std, "policies": policies, "run_dir": run_dir,
+                      "state": state, "summary": summary, "run": run})
     return plans
 
 
-def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 2, br_steps: int | None = None,
-           methods: list[str] | None = None, overrides: list[str] | None = None,
-           env: str = "predator-prey", team: str = "prey", progress: bool = True,
-           log=print) -> dict:
+def _best_responses(p, team, br_steps, br_seeds, progress, log):
+    """Every best response of method plan ``p`` (per frozen policy, ``br_seeds`` of them),
+    trained or resumed; their results per policy."""
     from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
+
+    out = {}
+    for policy in p["policies"]:
+        res = []
+        for r in range(br_seeds):
+            d = _br_dir(p["run_dir"], policy, r)
+            path = os.path.join(d, EXPLOIT_FILE)
+            if os.path.isfile(path):
+                with open(path) as f:
+                    res.append(json.load(f))
+                continue
+            if os.path.isdir(d) and not os.path.isfile(os.path.join(d, "checkpoint.npz")):
+                shutil.rmtree(d)  # killed before its first checkpoint: start again
+            log(f"{p['label']}: best response {r + 1}/{br_seeds} to the frozen {team} "
+                f"({policy}) for {br_steps:,} env steps")
+            seed = p["run"].cfg.seed + BR_SEED_OFFSET + r * BR_SEED_STRIDE
+            res.append(exploit(p["run_dir"], team, br_steps, d, policy=policy,
+                               overrides=[f"seed={seed}"], progress=progress, log=log,
+                               resume=True))
+        out[policy] = res
+    return out
+
+
+def _row(p, policy, brs, summary):
+    per = np.array([b["per_seed"] for b in brs])  # (BR seeds, training seeds)
+    strongest = per.max(axis=0)
+    primary = policy == p["policies"][0]
+    return {
+        "key": p["key"], "method": p["label"] if primary else f"{p['label']} ({policy})",
+        "algo": p["algo"], "policy": policy, "primary": primary,
+        "frozen_policy": brs[0]["frozen_policy"], "mean": float(strongest.mean()),
+        "ci": list(bootstrap_ci(strongest)), "std": float(strongest.std()),
+        "per_seed": strongest.tolist(), "per_br_seed": per.tolist(),
+        "mean_br": float(per.mean()), "br_seeds": len(brs),
+        "still_improving": sum(bool(b["still_improving"]) for b in brs),
+        "samples": int(summary["env_steps"]), "payoff_samples": summary.get("payoff_steps", 0),
+        "br_samples": int(brs[0]["br_steps"]),
+        "paper": p["paper"] if primary else None, "paper_std": p["paper_std"] if primary
+        else None,
+    }
+
+
+def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 3, br_mult: float = 2.0,
+           br_seeds: int = 3, methods: list[str] | None = None,
+           overrides: list[str] | None = None, env: str = "predator-prey", team: str = "prey",
+           progress: bool = True, log=print) -> dict:
     from zacl.train import train
 
-    br_steps = br_steps or steps
     chosen = [m for m in METHODS if methods is None or m[0] in methods]
-    plans = _preflight(out, chosen, env, team, steps, seeds, br_steps, overrides)
+    if not chosen:
+        raise ConfigError("--methods", f"none chosen (known: {', '.join(m[0] for m in METHODS)})")
+    plans = _preflight(out, chosen, env, team, steps, seeds, br_mult, br_seeds, overrides)
     from zacl.rundir import RunLock
 
     with RunLock(out):  # one process on a comparison at a time
         rows = []
-        for key, label, algo, mult, paper, paper_std, run_dir, state, summary, run in plans:
+        for p in plans:
             t0 = time.perf_counter()
-            log(f"{label}: training {algo} for {steps * mult:,} env steps x {seeds} seed(s)")
-            if state == "kept":
-                log(f"  {run_dir}: already trained, kept")
+            log(f"{p['label']}: training {p['algo']} for {steps * p['mult']:,} env steps x "
+                f"{seeds} seed(s)")
+            summary = p["summary"]
+            if p["state"] == "kept":
+                log(f"  {p['run_dir']}: already trained, kept")
             else:
-                if state == "resume":
-                    log(f"  {run_dir}: resuming from its checkpoint")
-                summary = train(run, resume=state == "resume", progress=progress, evaluate=False,
-                                log=log)
-            ex_dir = os.path.join(run_dir, "exploit")
-            ex_file = os.path.join(ex_dir, EXPLOIT_FILE)
-            if os.path.isfile(ex_file):
-                with open(ex_file) as f:
-                    res = json.load(f)
-                log(f"  {ex_dir}: best response already measured, kept")
-            else:
-                if os.path.exists(ex_dir):  # an interrupted best response: start it again
-                    shutil.rmtree(ex_dir)
-                log(f"{label}: best response to the frozen {team} for {br_steps:,} env steps")
-                res = exploit(run_dir, team, br_steps, ex_dir, progress=progress, log=log)
-            rows.append({
-                "key": key, "method": label, "algo": algo, "mean": res["br_return_mean"],
-                "std": res["br_return_std"], "per_seed": res["per_seed"],
-                "still_improving": res["still_improving"], "frozen_policy": res["frozen_policy"],
-                "samples": int(summary["env_steps"]),
-                "payoff_samples": summary.get("payoff_steps", 0),
-                "br_samples": res["br_steps"], "paper": paper, "paper_std": paper_std,
-                "wall_s": round(time.perf_counter() - t0, 1),
-            })
-            log(f"{label}: best-response {res['br_team']} return {res['br_return_mean']:.1f} "
-                f"+- {res['br_return_std']:.1f}")
-        result = {"env": env, "team": team, "steps": steps, "br_steps": br_steps, "seeds": seeds,
-                  "overrides": list(overrides or []), "rows": rows}
-        _write(out, result)
+                if p["state"] == "resume":
+                    log(f"  {p['run_dir']}: resuming from its checkpoint")
+                summary = train(p["run"], resume=p["state"] == "resume", progress=progress,
+                                evaluate=False, log=log)
+            br_steps = int(round(br_mult * summary["env_steps"]))
+            for policy, brs in _best_responses(p, team, br_steps, br_seeds, progress,
+                                               log).items():
+                row = _row(p, policy, brs, summary)
+                row["wall_s"] = round(time.perf_counter() - t0, 1)
+                rows.append(row)
+                log(f"{row['method']}: strongest best-response return {row['mean']:.1f} "
+                    f"[{row['ci'][0]:.1f}, {row['ci'][1]:.1f}]")
+            result = {"env": env, "team": team, "steps": steps, "br_mult": br_mult,
+                      "br_seeds": br_seeds, "seeds": seeds,
+                      "overrides": list(overrides or []), "rows": rows}
+            _write(out, result)  # after every method, so partial results can be read
         return result
 
 
@@ -160,49 +232,76 @@ def _rank(values):
     return ranks
 
 
+def _against_zacl(rows):
+    """ZACL's strongest-BR figures against every other method's ranked row."""
+    z = next((r for r in rows if r["key"] == "zacl" and r["primary"]), None)
+    if z is None or len(z["per_seed"]) < 2:
+        return []
+    out = []
+    for r in rows:
+        if r is z or not r["primary"] or len(r["per_seed"]) < 2:
+            continue
+        out.append({"method": r["method"], "diff": z["mean"] - r["mean"],
+                    "diff_ci": list(bootstrap_diff_ci(z["per_seed"], r["per_seed"])),
+                    "verdict": verdict(z["per_seed"], r["per_seed"], ("ZACL", r["method"]))})
+    return out
+
+
 def _write(out: str, result: dict) -> None:
     rows = result["rows"]
-    with open(os.path.join(out, "table1.json"), "w") as f:
+    result["against_zacl"] = _against_zacl(rows)
+    tmp = os.path.join(out, "table1.json.tmp")
+    with open(tmp, "w") as f:
         json.dump(result, f, indent=2)
-    ours = _rank([r["mean"] for r in rows])
-    with_paper = [i for i, r in enumerate(rows) if r["paper"] is not None]
+    os.replace(tmp, os.path.join(out, "table1.json"))
+    ranked = [i for i, r in enumerate(rows) if r["primary"]]
+    ours = dict(zip(ranked, _rank([rows[i]["mean"] for i in ranked]), strict=True))
+    with_paper = [i for i in ranked if rows[i]["paper"] is not None]
     paper_rank = dict(zip(with_paper, _rank([rows[i]["paper"] for i in with_paper]),
                           strict=True))
     ours_sub = dict(zip(with_paper, _rank([rows[i]["mean"] for i in with_paper]), strict=True))
     lines = [
         f"# Table 1: exploitability of the {result['team']} ({result['env']})",
         "",
-        f"Best-response return of the predators against the frozen {result['team']}, mean and "
-        f"std over {result['seeds']} seed(s), 1000 evaluation episodes per seed; lower is "
-        f"better. Training: {result['steps']:,} env steps per seed (PSRO-3x: 3x); best "
-        f"response: MAPPO, {result['br_steps']:,} env steps, from the default initial "
-        "distribution. One sample = one joint step of one environment; PSRO's "
-        "payoff-estimation steps are included in its samples. Paper: 15M samples, 3 seeds.",
+        f"Return of the strongest of {result['br_seeds']} best responses (MAPPO predators, "
+        f"from the default initial distribution, {result['br_mult']:g}x the method's own "
+        f"training samples) against the frozen {result['team']}, per training seed; mean over "
+        f"{result['seeds']} seed(s) [95% bootstrap interval], 1000 evaluation episodes per seed "
+        f"and best response; lower is better. Training: {result['steps']:,} env steps per "
+        "seed (PSRO-3x: 3x). One sample = one joint step of one environment; PSRO's "
+        "payoff-estimation steps are included in its samples. Ranks are over each method's "
+        "own output (the first row of a method). Paper: 15M samples, 3 seeds, mean (std).",
         "",
-        "| method | ours | rank | paper | paper rank | samples | BR still improving |",
-        "|---|---|---|---|---|---|---|",
+        "| method | frozen policy | ours: mean [95% CI] | rank | paper | paper rank | samples "
+        "| BR steps | BRs still improving |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for i, r in enumerate(rows):
         paper = "-" if r["paper"] is None else f"{r['paper']:.1f} ({r['paper_std']:.1f})"
         prank = "-" if i not in paper_rank else f"{paper_rank[i]} (ours {ours_sub[i]})"
-        lines.append(f"| {r['method']} | {r['mean']:.1f} ({r['std']:.1f}) | {ours[i]} | "
-                     f"{paper} | {prank} | {r['samples']:,} | "
-                     f"{'yes' if r['still_improving'] else 'no'} |")
+        lines.append(f"| {r['method']} | {r['frozen_policy']} | {r['mean']:.1f} "
+                     f"[{r['ci'][0]:.1f}, {r['ci'][1]:.1f}] | {ours.get(i, '-')} | {paper} | "
+                     f"{prank} | {r['samples']:,} | {r['br_samples']:,} | "
+                     f"{r['still_improving']}/{r['br_seeds']} |")
     agree = [rows[i]["method"] for i in with_paper if paper_rank[i] == ours_sub[i]]
     lines += ["", f"Methods whose rank among the paper's six matches the paper's: "
-              f"{', '.join(agree) if agree else 'none'}.",
-              "Frozen policies: " + "; ".join(f"{r['method']}: {r['frozen_policy']}"
-                                                for r in rows) + "."]
+              f"{', '.join(agree) if agree else 'none'}."]
+    if result["against_zacl"]:
+        lines += ["", "| ZACL - method | difference | 95% CI | verdict |", "|---|---|---|---|"]
+        for c in result["against_zacl"]:
+            lines.append(f"| ZACL - {c['method']} | {c['diff']:.1f} | [{c['diff_ci'][0]:.1f}, "
+                         f"{c['diff_ci'][1]:.1f}] | {c['verdict']} |")
     with open(os.path.join(out, "table1.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     try:
         from zacl.viz.plots import plot_runs, plot_table1
 
-        plot_table1([{"method": r["method"], "mean": r["mean"], "std": r["std"],
+        plot_table1([{"method": r["method"], "mean": r["mean"], "ci": r["ci"],
                       "paper": r["paper"], "samples": r["samples"]} for r in rows],
                     os.path.join(out, "table1.png"))
-        plot_runs([os.path.join(out, r["key"]) for r in rows], os.path.join(out, "curves.png"),
-                  labels=[r["method"] for r in rows])
+        plot_runs([os.path.join(out, k) for k in dict.fromkeys(r["key"] for r in rows)],
+                  os.path.join(out, "curves.png"),
+                  labels=[r["method"] for r in rows if r["primary"]])
     except ImportError as e:  # matplotlib missing: the table is still written
         print(f"table1: no plots ({e})")
 

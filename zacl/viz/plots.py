@@ -494,10 +494,11 @@ def plot_compare(result: dict, out_png: str) -> str:
 def plot_table1(rows: Sequence[dict], out_png: str,
                 title: str = "Exploitability per method (lower is better)",
                 ylabel: str = "best-response return per episode") -> str:
-    """Bar chart of our exploitability (mean +- std error bars) beside the paper's numbers.
+    """Bar chart of our exploitability beside the paper's numbers.
 
-    ``rows``: dicts with ``method``, ``mean``, ``std``, ``paper`` (a float, or None when the
-    paper has no number) and ``samples`` (training env steps, shown under the method name).
+    ``rows``: dicts with ``method``, ``mean``, ``ci`` (the 95% interval ``(lo, hi)``, drawn
+    as the error bar) or ``std`` (mean +- std), ``paper`` (a float, or None when the paper
+    has no number) and ``samples`` (training env steps, shown under the method name).
     Returns ``out_png``.
     """
     if not rows:
@@ -514,9 +515,13 @@ def plot_table1(rows: Sequence[dict], out_png: str,
     x = np.arange(n)
     width = 0.38
     ours = np.asarray([float(r["mean"]) for r in rows])
-    err = np.asarray([float(r.get("std") or 0.0) for r in rows])
+    lo = np.asarray([m - float(r["ci"][0]) if r.get("ci") else float(r.get("std") or 0.0)
+                     for m, r in zip(ours, rows, strict=True)])
+    hi = np.asarray([float(r["ci"][1]) - m if r.get("ci") else float(r.get("std") or 0.0)
+                     for m, r in zip(ours, rows, strict=True)])
+    err = np.stack([np.maximum(lo, 0.0), np.maximum(hi, 0.0)])
     bars = ax.bar(x - width / 2, ours, width, yerr=err, capsize=4, color="C0", label="ours")
-    for b, m, s in zip(bars, ours, err, strict=True):
+    for b, m, s in zip(bars, ours, err[1], strict=True):
         ax.annotate(f"{m:.1f}", (b.get_x() + b.get_width() / 2, m + s), ha="center",
                     va="bottom", fontsize=8, xytext=(0, 2), textcoords="offset points")
     paper = [r.get("paper") for r in rows]
