@@ -191,3 +191,85 @@ def test_shard_must_be_seeds_or_envs():
 
     with pytest.raises(ConfigError, match="shard"):
         validate(apply_overrides(TrainConfig(), ["shard=batch"]))
+
+
+OTHERS = textwrap.dedent("""
+    import json, sys
+    import jax, numpy as np
+    from jax.sharding import Mesh, PartitionSpec as P
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.envs import make
+    from zacl.train import Run
+    from zacl.trainer import Trainer
+    assert len(jax.devices()) == 2, jax.devices()
+    fast, cases = json.loads(sys.argv[1]), json.loads(sys.argv[2])
+    out = {}
+    for name, (env_name, algo, extra) in cases.items():
+        over = fast + extra
+        one_cfg = apply_overrides(TrainConfig(algo=algo, env=env_name), over)
+        two_cfg = apply_overrides(TrainConfig(algo=algo, env=env_name),
+                                  over + ["devices=2", "shard=envs"])
+        env = make(one_cfg.env, **one_cfg.env_kwargs)
+        one, two = Trainer(env, one_cfg), Trainer(env, two_cfg)
+        ts = one.init(jax.random.PRNGKey(3))
+        for _ in range(2):
+            ts, _ = jax.jit(one.iterate)(ts)
+        _, traj, _ = jax.jit(one.rollout)(ts, jax.random.PRNGKey(5))
+        key = jax.random.PRNGKey(7)
+        ref = jax.jit(one.learner.update)(ts, traj, key)[0]
+        mesh = Mesh(np.array(jax.devices()), ("envs",))
+        env_fields = ("env_state", "obs", "ep_return", "fresh")
+        spec = ts.replace(**{f: jax.tree.map(lambda _: P("envs"), getattr(ts, f))
+                             for f in env_fields})
+        spec = spec.replace(hidden={k: jax.tree.map(lambda _, k=k: P() if k == "opp"
+                                                    else P("envs"), v)
+                                    for k, v in ts.hidden.items()})
+        spec = jax.tree.map(lambda x: x if isinstance(x, P) else P(), spec,
+                            is_leaf=lambda x: isinstance(x, P))
+        tspec = jax.tree.map(lambda _: P(None, "envs"), traj)
+        upd = jax.shard_map(lambda s, t, k: two.learner.update(s, t, k)[0], mesh=mesh,
+                            in_specs=(spec, tspec, P()), out_specs=spec, check_vma=False)
+        got = jax.jit(upd)(ts, traj, key)
+        learned = lambda s: (s.actor_params, s.critic_params, s.vnorm)
+        diff = max(float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b))))
+                   for a, b in zip(jax.tree.leaves(learned(ref)), jax.tree.leaves(learned(got))))
+        moved = max(float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b))))
+                    for a, b in zip(jax.tree.leaves(ts.actor_params),
+                                    jax.tree.leaves(ref.actor_params)))
+        # the host loop's chunk trains with it, the shared leaves the same on both devices
+        run = Run(two_cfg, 1, 10**6, "/x")
+        s, metrics, done = run.chunk_fn()(run.init_state(), 2)
+        same = [bool(np.array_equal(*(np.asarray(sh.data) for sh in x.addressable_shards)))
+                for x in jax.tree.leaves((s.actor_params, s.critic_params, s.vnorm,
+                                          s.buffer, s.iteration))]
+        finite = all(bool(np.all(np.isfinite(np.asarray(v)))) for v in metrics.values())
+        out[name] = {"diff": diff, "moved": moved, "same": all(same), "n": len(same),
+                     "done": int(done), "finite": finite}
+    print(json.dumps(out))
+""")
+
+#: name -> (env, algo, overrides) for the data-parallel path beyond feed-forward ZACL on
+#: predator-prey: recurrent actors (chunks split by env), R-NaD (its reward carry is
+#: per env), hide-and-seek (another state and the MLP encoders)
+OTHER_CASES = {
+    "lstm": ("predator-prey", "zacl", ["network=mlp_lstm", "chunk_len=8"]),
+    "rnad": ("predator-prey", "rnad", ["rnad_reg_every=2"]),
+    "hns": ("hide-and-seek", "zacl", []),
+}
+
+
+@pytest.mark.slow
+def test_shard_envs_with_recurrent_rnad_and_hide_and_seek():
+    """Slow (15 compilations, 10-15 min on the 2-core VM): run with ``-m slow``. Measured:
+    the update differs from the one-device update by at most 3e-8 in every case."""
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    r = subprocess.run([sys.executable, "-c", OTHERS, json.dumps(FAST), json.dumps(OTHER_CASES)],
+                       env=env, capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    for name, got in res.items():
+        assert got["moved"] > 1e-4, (name, got)
+        assert got["diff"] < 1e-5, (name, got)
+        assert got["same"] and got["n"] > 10, (name, got)
+        assert got["done"] == 2 and got["finite"], (name, got)

@@ -92,6 +92,7 @@ class Run:
 
             self.total_iters, self.generations = psro.plan(self.trainer, self.total_steps)
         self.mesh = None
+        self._memo = {}  # the shard-mapped seed init and one seed's state shapes, traced once
         if self.cfg.devices > 1:
             devs = jax.devices()
             if len(devs) < self.cfg.devices:
@@ -126,17 +127,26 @@ class Run:
         """One seed's initialisation; data-parallel, every device initialises its envs."""
         if self.trainer.axis is None:
             return self.trainer.init
-        # the state's structure (one device's shapes), which the specs are read from
-        local = jax.eval_shape(jax.shard_map(
-            self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
-            out_specs=PartitionSpec(), check_vma=False), jax.random.PRNGKey(0))
-        return jax.shard_map(self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
-                             out_specs=self._specs(local, seed_axis=False), check_vma=False)
+        if "init" not in self._memo:
+            # the state's structure (one device's shapes), which the specs are read from
+            local = jax.eval_shape(jax.shard_map(
+                self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
+                out_specs=PartitionSpec(), check_vma=False), jax.random.PRNGKey(0))
+            self._memo["init"] = jax.shard_map(
+                self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
+                out_specs=self._specs(local, seed_axis=False), check_vma=False)
+        return self._memo["init"]
+
+    def _one_seed_shapes(self):
+        """One seed's state as shapes (traced once per Run)."""
+        if "shapes" not in self._memo:
+            self._memo["shapes"] = jax.eval_shape(self._seed_init(), jax.random.PRNGKey(0))
+        return self._memo["shapes"]
 
     def state_shapes(self):
         """The shapes (and shardings) of :meth:`init_state`'s result, computed without
         initialising anything (one seed traced, the seed axis prepended)."""
-        one = jax.eval_shape(self._seed_init(), jax.random.PRNGKey(0))
+        one = self._one_seed_shapes()
         sharding = self._sharding(one)
         if not isinstance(sharding, TrainState):  # None, or one sharding for every leaf
             sharding = jax.tree.map(lambda _: sharding, one)
@@ -171,7 +181,7 @@ class Run:
         if self.trainer.axis is None:
             return NamedSharding(self.mesh, PartitionSpec("seeds"))
         if example is None:
-            example = jax.eval_shape(self._seed_init(), jax.random.PRNGKey(0))
+            example = self._one_seed_shapes()
         return jax.tree.map(lambda p: NamedSharding(self.mesh, p), self._specs(example),
                             is_leaf=lambda x: isinstance(x, PartitionSpec))
 
