@@ -45,6 +45,7 @@ import time
 import numpy as np
 
 from zacl.config import ConfigError, TrainConfig, apply_overrides, validate
+from zacl.experiments.compare import BR_SEED_STRIDE
 from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
 
 #: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), the
@@ -60,7 +61,7 @@ METHODS = (
 )
 DEFAULT_STEPS = 1_000_000
 PAPER_STEPS = 15_000_000
-BR_SEED_OFFSET, BR_SEED_STRIDE = 100_000, 1000  # BR r of a method: seed + offset + r * stride
+BR_SEED_OFFSET = 100_000  # BR r of a method: seed + offset + r * stride (as zacl compare)
 
 
 def _plan_training(cfg, seeds, steps, out):
