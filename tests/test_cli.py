@@ -407,8 +407,17 @@ def test_bar_keeps_a_width_in_a_terminal_of_zero_columns(columns, width, monkeyp
         bar.refresh()
         bar.close()
         tty.flush()
-    text = os.read(master, 65536).decode()
+    chunks = []  # one read may return part of the output: read until the pty is drained
+    while True:
+        try:
+            b = os.read(master, 65536)
+        except OSError:  # EIO: the slave side is closed and everything was read
+            break
+        if not b:
+            break
+        chunks.append(b)
     os.close(master)
+    text = b"".join(chunks).decode()
     last = [f for f in text.replace("\n", "\r").split("\r") if f.strip()][-1]
     assert "50%" in last and "500/1.00k" in last, text
     assert len(last.rstrip()) == width, last
