@@ -20,20 +20,15 @@ RUNS=${1:-/work/runs}
 ZACL=${ZACL:-$PWD/.venv/bin/zacl}
 ENV=${ENV_NAME:-predator-prey}
 mkdir -p "$RUNS"
+source benchmarks/lanes.sh
 lane() {
   local n=$1; shift
-  if pgrep -f "ablations-lane-$n" > /dev/null; then
-    echo "lane $n: already running"
-    return
-  fi
   local cmds=""
   for fam in "$@"; do
     cmds+="\"$ZACL\" ablate $fam $ENV --seeds 3 --steps 2e6 --points 3 --br-seeds 3 "
     cmds+="--br-mult 2 --out \"$RUNS/abl-$fam\" --no-progress || exit \$?; "
   done
-  # the lane's name is in its command line, so a second call finds it running
-  nohup bash -c "$cmds" "ablations-lane-$n" >> "$RUNS/abl-lane-$n.log" 2>&1 &
-  echo "lane $n ($*): started (log $RUNS/abl-lane-$n.log)"
+  start_lane ablations "$n" "$RUNS/abl-lane-$n.log" "$cmds"
 }
 case ${LANES:-1,2} in *1*) lane 1 sampler rescore ;; esac
 case ${LANES:-1,2} in *2*) lane 2 metric p_exp ;; esac

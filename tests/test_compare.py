@@ -19,8 +19,8 @@ def test_parse_method():
         "own", "zacl", ["ensemble_targets=own", "p_exp=0.5"])
     with pytest.raises(ConfigError, match="unknown algo"):
         cmp.parse_method("x=nosuch")
-    with pytest.raises(ConfigError, match="psro"):
-        cmp.parse_method("psro")
+    assert cmp.parse_method("p=psro,psro_population=2") == ("p", "psro",
+                                                            ["psro_population=2"])
     with pytest.raises(ConfigError, match="bad method name"):
         cmp.parse_method("a b=zacl")
 
@@ -90,7 +90,9 @@ def test_compare_checks_everything_before_training(tmp_path):
     out = tmp_path / "c"
     bad = [(dict(team="nosuch"), "--team"), (dict(seeds=1), "--seeds"),
            (dict(methods=["zacl", "zacl"]), "repeat"), (dict(points=9, steps=16000), "too few"),
-           (dict(overrides=["p_exp=2"]), "p_exp")]
+           (dict(overrides=["p_exp=2"]), "p_exp"),
+           # PSRO plans its generations over its whole budget: one point only
+           (dict(methods=["zacl", "psro"], points=2), "use --points 1")]
     for kw, match in bad:
         args = dict(env="predator-prey", methods=["zacl", "mappo"], steps=16000, seeds=2,
                     points=1, progress=False, log=lambda *a: None)
@@ -98,6 +100,63 @@ def test_compare_checks_everything_before_training(tmp_path):
         with pytest.raises(ConfigError, match=match):
             cmp.compare(str(out), **args)
         assert not out.exists()
+
+
+def _record(per_seed, still=False, steps=640):
+    return {"per_seed": per_seed, "br_steps": steps, "still_improving": still,
+            "frozen_policy": "latest policy"}
+
+
+def test_strongest_takes_the_best_response_per_training_seed():
+    from zacl.experiments.responses import difference, strongest
+
+    s = strongest([_record([1.0, 9.0, 5.0]), _record([4.0, 2.0, 5.0], still=True)])
+    assert s["max_br"] == [4.0, 9.0, 5.0] and s["mean_br"] == [2.5, 5.5, 5.0]
+    assert s["max_mean"] == pytest.approx(6.0) and s["mean_mean"] == pytest.approx(13 / 3)
+    assert s["max_ci"][0] <= 6.0 <= s["max_ci"][1]
+    assert s["still_improving"] == 1 and s["br_seeds_done"] == 2 and s["br_steps"] == 640
+    assert s["br_spread"] == pytest.approx((3 + 7 + 0) / 3)
+    d = difference([1.0, 2.0, 3.0], [10.0, 11.0, 12.0], ("a", "b"))
+    assert d["diff"] == pytest.approx(-9.0) and d["verdict"] == "a better"
+    assert d["diff_ci"][1] < 0
+    assert difference([1.0], [2.0, 3.0], ("a", "b")) is None  # one seed: no interval
+
+
+def test_best_response_reads_a_finished_one_without_training(tmp_path):
+    from zacl.experiments.responses import best_response, br_seed
+
+    d = tmp_path / "br"
+    d.mkdir()
+    (d / "exploit.json").write_text(json.dumps(_record([3.0, 4.0])))
+    logged = []
+    # the frozen run does not even exist: nothing is loaded or trained
+    res = best_response(str(tmp_path / "nosuch"), "prey", 640, str(d), br_seed(0, 1),
+                        log=logged.append, what="training")
+    assert res["per_seed"] == [3.0, 4.0] and not logged
+    assert br_seed(7, 2) == 7 + 100_000 + 2 * 1000
+
+
+def test_the_frozen_policy_is_what_the_method_outputs():
+    from zacl.evaluation.exploit import output_policy
+
+    assert output_policy("psro") == output_policy("fsp") == "mixture"
+    for scheme in ("selfplay", "pfsp", "rnad"):
+        assert output_policy(scheme) == "latest"
+
+
+@pytest.mark.slow  # trains PSRO and FSP and 2 best responses; run with -m slow
+def test_compare_freezes_the_mixture_of_fsp_and_psro(tmp_path):
+    out = str(tmp_path / "cmp")
+    res = cmp.compare(out, env="predator-prey",
+                      methods=["fsp", "psro=psro,psro_population=2,psro_eval_episodes=4"],
+                      steps=640, seeds=2, points=1, br_mult=1.0, br_seeds=1,
+                      overrides=TINY + ["groups=2", "snapshot_every=1"],
+                      br_overrides=["epochs=1", "num_envs=16"], progress=False,
+                      log=lambda *a: None)
+    frozen = {r["method"]: r["frozen_policy"] for r in res["rows"]}
+    assert "mixture" in frozen["fsp"] and "fsp pool" in frozen["fsp"], frozen
+    assert "Nash" in frozen["psro"], frozen
+    assert "Nash" in open(os.path.join(out, "compare.md")).read()
 
 
 # ---- zacl table1: budgets, the best-response protocol, both FSP policies -----------------
@@ -165,3 +224,27 @@ def test_table1_end_to_end_strongest_of_several_best_responses(tmp_path):
     assert not any("best response" in c and "for" in c for c in calls), calls
     with pytest.raises(ConfigError, match="cannot be shortened"):
         table1(out, **{**kw, "steps": 160})
+
+
+def _sweep_result(per_method: dict, br_seeds=3, done=3):
+    from zacl.experiments.responses import strongest
+
+    rows = [{"method": m, "steps": 1000, **strongest([_record(v)] * done)}
+            for m, v in per_method.items()]
+    return {"spec": {"methods": [f"{m}=zacl" for m in per_method], "br_seeds": br_seeds},
+            "rows": rows}
+
+
+def test_a_sweep_changes_a_default_only_beyond_noise():
+    # the lowest setting, clearly below the default: picked
+    res = _sweep_result({"default": [100.0, 102.0, 101.0], "b": [80.0, 81.0, 79.0],
+                         "c": [120.0, 90.0, 110.0]})
+    assert cmp.pick_setting(res, "default") == ("b", "lower than the default beyond noise")
+    # lowest but within noise of the default: the default stays
+    res = _sweep_result({"default": [100.0, 60.0, 101.0], "b": [80.0, 81.0, 79.0]})
+    pick, why = cmp.pick_setting(res, "default")
+    assert pick == "default" and "tied" in why
+    # the default lowest; and best responses still missing: provisional
+    res = _sweep_result({"default": [70.0, 71.0, 72.0], "b": [80.0, 81.0, 79.0]}, done=2)
+    pick, why = cmp.pick_setting(res, "default")
+    assert pick == "default" and "provisional: 0/2" in why

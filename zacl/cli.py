@@ -267,8 +267,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser(
         "exploit", help="exploitability: train a best response to a frozen team of a run",
-        description="Freeze TEAM of a trained run (its latest policy, or for PSRO its Nash "
-        "meta-strategy mixture), train a fresh best response for the other team with MAPPO "
+        description="Freeze TEAM of a trained run (what the method outputs: its latest "
+        "policy, or for PSRO its Nash meta-strategy and for FSP its pool's uniform mixture), "
+        "train a fresh best response for the other team with MAPPO "
         "and no curriculum from the default initial distribution, evaluate it on >= 1000 "
         "episodes per seed and write DIR/exploit.json (br_return_mean, br_return_std over "
         "seeds, still_improving, the learning curve). DIR is also a normal run directory.",
@@ -281,7 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", required=True, metavar="DIR", help="new directory for the result")
     e.add_argument("--policy", choices=("auto", "latest", "mixture"), default="auto",
                    help="what to freeze: latest policy, or the run's mixture (PSRO "
-                   "meta-strategy; FSP/PFSP pool uniform); auto = mixture for psro only")
+                   "meta-strategy; FSP/PFSP pool uniform); auto = the method's output: mixture for "
+                   "psro and fsp, latest otherwise")
     e.add_argument("--episodes", type=_positive_int, default=1000,
                    help="evaluation episodes per seed (>= 1000, default 1000)")
     e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -330,7 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
         "DIR/compare.png and DIR/curves.png: per point the strongest and the mean best "
         "response, means over seeds with 95% bootstrap intervals, BRs still improving, and "
         "for each pair of methods the interval of the difference ('tied' when it holds 0). "
-        "Running the same command again resumes where it stopped.",
+        "The frozen team is the method's output (FSP: its pool's mixture; PSRO: its Nash "
+        "mixture, with --points 1 only; otherwise the latest policy). Running the same "
+        "command again resumes where it stopped.",
         epilog="examples:\n  zacl compare predator-prey --out ~/runs/cmp   # zacl vs mappo, "
         "3 seeds x 5M, 3 points, 3 BRs at 2x\n  zacl compare predator-prey --methods "
         "zacl,own=zacl,ensemble_targets=own --steps 2e6 --points 1 --br-seeds 1 --out "

@@ -5,7 +5,10 @@
 every snapshot it trains ``br_seeds`` independent best responses (MAPPO, no curriculum,
 from the default start distribution, :mod:`zacl.evaluation.exploit`) for ``br_mult`` times
 the snapshot's training budget, each one vmapped over the method's seeds, and evaluates
-them on 1000 episodes per seed. It writes
+them on 1000 episodes per seed. The frozen team is what the method outputs
+(:func:`zacl.evaluation.exploit.output_policy`: the pool's mixture for FSP, the Nash
+mixture for PSRO, the latest policy otherwise). PSRO plans its generations over its whole
+budget, so it can be compared only at one point (``points=1``). It writes
 
 - ``OUT/compare.json``: every figure (per method, point, training seed and BR seed);
 - ``OUT/compare.md``: per method and point the best-response return against the frozen
@@ -32,13 +35,10 @@ import os
 import shutil
 import time
 
-import numpy as np
-
 from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, validate
-from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
+from zacl.experiments.responses import best_response, br_seed, difference, strongest
 
 COMPARE_FILE = "compare.json"
-BR_SEED_STRIDE = 1000  # best response r of a snapshot uses seed  cfg.seed + 100000 + r * this
 
 
 def parse_method(spec: str) -> tuple[str, str, list[str]]:
@@ -54,9 +54,6 @@ def parse_method(spec: str) -> tuple[str, str, list[str]]:
     if algo not in SCHEMES:
         raise ConfigError("--methods", f"{spec!r}: unknown algo {algo!r} (choose from "
                           f"{', '.join(SCHEMES)})")
-    if SCHEMES[algo] == "psro":
-        raise ConfigError("--methods", "psro plans its generations over the whole budget, so "
-                          "it cannot be snapshotted along training; use zacl table1")
     return name, algo, [r.strip() for r in rest if r.strip()]
 
 
@@ -89,6 +86,9 @@ def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team
     names = [p[0] for p in parsed]
     if len(set(names)) != len(names):
         raise ConfigError("--methods", f"method names repeat: {', '.join(names)}")
+    if points > 1 and any(SCHEMES[algo] == "psro" for _, algo, _ in parsed):
+        raise ConfigError("--points", "psro plans its generations over its whole budget, so "
+                          "it cannot be snapshotted along training; use --points 1")
     plan = []
     for name, algo, own in parsed:
         cfg = apply_overrides(TrainConfig.for_env(env, algo), list(overrides) + own)
@@ -193,8 +193,6 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
     responses, once compare's own report is written (``zacl ablate`` writes its own).
     ``start``: a run directory every method starts from (:func:`start_from`); ``steps``
     and the points then count from there."""
-    from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
-
     plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team)
     from zacl.rundir import RunLock
 
@@ -234,19 +232,12 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
                 for m in plan:
                     p = m["points"][k]
                     snap = os.path.join(out, m["name"], f"at-{p}")
-                    br_dir = os.path.join(snap, f"br-{r}")
-                    if os.path.isfile(os.path.join(br_dir, EXPLOIT_FILE)):
-                        continue
-                    if os.path.isdir(br_dir) and not os.path.isfile(
-                            os.path.join(br_dir, "checkpoint.npz")):
-                        shutil.rmtree(br_dir)  # killed before its first checkpoint: start again
                     br_steps = int(round(br_mult * p))
-                    log(f"{m['name']} at {p:,}: best response {r + 1}/{br_seeds} for "
-                        f"{br_steps:,} env steps")
-                    seed = m["cfg"].seed + 100_000 + r * BR_SEED_STRIDE
-                    exploit(snap, team, br_steps, br_dir, overrides=[f"seed={seed}",
-                                                                     *br_overrides],
-                            progress=progress, log=log, resume=True)
+                    best_response(snap, team, br_steps, os.path.join(snap, f"br-{r}"),
+                                  br_seed(m["cfg"].seed, r), overrides=br_overrides,
+                                  progress=progress, log=log,
+                                  what=f"{m['name']} at {p:,}: best response {r + 1}/"
+                                  f"{br_seeds} for {br_steps:,} env steps")
             result = collect(out)  # a report after every round of best responses
             if after_round is not None:
                 after_round()
@@ -274,19 +265,8 @@ def collect(out: str) -> dict:
                 if os.path.isfile(path):
                     with open(path) as f:
                         brs.append(json.load(f))
-            if not brs:
-                continue
-            per = np.array([b["per_seed"] for b in brs])  # (BR seeds, training seeds)
-            strongest, mean_br = per.max(axis=0), per.mean(axis=0)
-            rows.append({
-                "method": name, "steps": p, "br_steps": brs[0]["br_steps"],
-                "br_seeds_done": len(brs), "per_br_seed": per.tolist(),
-                "max_br": strongest.tolist(), "mean_br": mean_br.tolist(),
-                "max_mean": float(strongest.mean()), "max_ci": bootstrap_ci(strongest),
-                "mean_mean": float(mean_br.mean()), "mean_ci": bootstrap_ci(mean_br),
-                "still_improving": sum(bool(b["still_improving"]) for b in brs),
-                "br_spread": float(np.mean(per.max(axis=0) - per.min(axis=0))),
-            })
+            if brs:
+                rows.append({"method": name, "steps": p, **strongest(brs)})
     result = {"spec": spec, "rows": rows, "pairs": _pairs(rows)}
     with open(os.path.join(out, COMPARE_FILE + ".tmp"), "w") as f:
         json.dump(result, f, indent=2)
@@ -306,14 +286,36 @@ def _pairs(rows):
         for i in range(len(rs)):
             for j in range(i + 1, len(rs)):
                 a, b = rs[i], rs[j]
-                if len(a["max_br"]) < 2 or len(b["max_br"]) < 2:
-                    continue
-                out.append({"steps": steps, "a": a["method"], "b": b["method"],
-                            "diff": a["max_mean"] - b["max_mean"],
-                            "diff_ci": bootstrap_diff_ci(a["max_br"], b["max_br"]),
-                            "verdict": verdict(a["max_br"], b["max_br"],
-                                               (a["method"], b["method"]))})
+                d = difference(a["max_br"], b["max_br"], (a["method"], b["method"]))
+                if d is not None:
+                    out.append({"steps": steps, "a": a["method"], "b": b["method"], **d})
     return out
+
+
+def pick_setting(result: dict, default: str) -> tuple[str, str]:
+    """A tuning sweep's choice from a comparison ``result`` whose methods are settings of
+    one method: ``(setting, why)``. At the last point, the setting with the lowest
+    strongest-best-response exploitability replaces ``default`` only when the 95% interval
+    of its difference from the default lies below 0 (a tie is no evidence for a change);
+    ``why`` says "provisional" while best responses are still missing."""
+    rows = result["rows"]
+    if not rows:
+        return default, "provisional: nothing measured yet"
+    last = max(r["steps"] for r in rows)
+    at = {r["method"]: r for r in rows if r["steps"] == last}
+    names = [parse_method(m)[0] for m in result["spec"]["methods"]]
+    full = sum(n in at and at[n]["br_seeds_done"] == result["spec"]["br_seeds"] for n in names)
+    note = "" if full == len(names) else f" (provisional: {full}/{len(names)} settings " \
+        "fully measured)"
+    if default not in at:
+        return default, "the default is not measured yet" + note
+    best = min(at.values(), key=lambda r: r["max_mean"])
+    if best["method"] == default:
+        return default, "the default is lowest" + note
+    d = difference(best["max_br"], at[default]["max_br"], (best["method"], default))
+    if d is not None and d["diff_ci"][1] < 0:
+        return best["method"], "lower than the default beyond noise" + note
+    return default, f"{best['method']} is lowest but tied with the default" + note
 
 
 def _write_md(out, result):
@@ -327,12 +329,14 @@ def _write_md(out, result):
              "BR' takes per training seed the best of its best responses; lower is better. "
              "Intervals: 95% bootstrap over training seeds. One sample = one joint step of "
              "one environment.", "",
-             "| method | env steps | strongest BR: mean [95% CI] | mean BR: mean [95% CI] | "
-             "BR seeds | BRs still improving | per seed (strongest) |",
-             "|---|---|---|---|---|---|---|"]
+             "| method | env steps | frozen | strongest BR: mean [95% CI] | mean BR: mean "
+             "[95% CI] | BR seeds | BRs still improving | per seed (strongest) |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
+        frozen = r.get("frozen_policy", "").replace(" policy", "")
         lines.append(
-            f"| {r['method']} | {r['steps']:,} | {r['max_mean']:.1f} [{r['max_ci'][0]:.1f}, "
+            f"| {r['method']} | {r['steps']:,} | {frozen} | {r['max_mean']:.1f} "
+            f"[{r['max_ci'][0]:.1f}, "
             f"{r['max_ci'][1]:.1f}] | {r['mean_mean']:.1f} [{r['mean_ci'][0]:.1f}, "
             f"{r['mean_ci'][1]:.1f}] | {r['br_seeds_done']}/{spec['br_seeds']} | "
             f"{r['still_improving']} | {', '.join(f'{x:.1f}' for x in r['max_br'])} |")
@@ -368,4 +372,5 @@ def format_report(out: str) -> str:
         return f.read()
 
 
-__all__ = ["budget_points", "collect", "compare", "format_report", "parse_method"]
+__all__ = ["budget_points", "collect", "compare", "format_report", "parse_method",
+           "pick_setting"]

@@ -39,14 +39,10 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 
-import numpy as np
-
 from zacl.config import ConfigError, TrainConfig, apply_overrides, validate
-from zacl.experiments.compare import BR_SEED_STRIDE
-from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
+from zacl.experiments.responses import best_response, br_seed, difference, strongest
 
 #: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), the
 #: frozen policies to measure (the first is the method's output, the row that is ranked)
@@ -61,7 +57,6 @@ METHODS = (
 )
 DEFAULT_STEPS = 1_000_000
 PAPER_STEPS = 15_000_000
-BR_SEED_OFFSET = 100_000  # BR r of a method: seed + offset + r * stride (as zacl compare)
 
 
 def _plan_training(cfg, seeds, steps, out):
@@ -141,44 +136,25 @@ def _preflight(out, chosen, env, team, steps, seeds, br_mult, br_seeds, override
 def _best_responses(p, team, br_steps, br_seeds, progress, log):
     """Every best response of method plan ``p`` (per frozen policy, ``br_seeds`` of them),
     trained or resumed; their results per policy."""
-    from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
-
-    out = {}
-    for policy in p["policies"]:
-        res = []
-        for r in range(br_seeds):
-            d = _br_dir(p["run_dir"], policy, r)
-            path = os.path.join(d, EXPLOIT_FILE)
-            if os.path.isfile(path):
-                with open(path) as f:
-                    res.append(json.load(f))
-                continue
-            if os.path.isdir(d) and not os.path.isfile(os.path.join(d, "checkpoint.npz")):
-                shutil.rmtree(d)  # killed before its first checkpoint: start again
-            log(f"{p['label']}: best response {r + 1}/{br_seeds} to the frozen {team} "
-                f"({policy}) for {br_steps:,} env steps")
-            seed = p["run"].cfg.seed + BR_SEED_OFFSET + r * BR_SEED_STRIDE
-            res.append(exploit(p["run_dir"], team, br_steps, d, policy=policy,
-                               overrides=[f"seed={seed}"], progress=progress, log=log,
-                               resume=True))
-        out[policy] = res
-    return out
+    return {policy: [best_response(
+        p["run_dir"], team, br_steps, _br_dir(p["run_dir"], policy, r),
+        br_seed(p["run"].cfg.seed, r), policy=policy, progress=progress, log=log,
+        what=f"{p['label']}: best response {r + 1}/{br_seeds} to the frozen {team} ({policy}) "
+        f"for {br_steps:,} env steps") for r in range(br_seeds)] for policy in p["policies"]}
 
 
 def _row(p, policy, brs, summary):
-    per = np.array([b["per_seed"] for b in brs])  # (BR seeds, training seeds)
-    strongest = per.max(axis=0)
+    s = strongest(brs)
     primary = policy == p["policies"][0]
     return {
         "key": p["key"], "method": p["label"] if primary else f"{p['label']} ({policy})",
         "algo": p["algo"], "policy": policy, "primary": primary,
-        "frozen_policy": brs[0]["frozen_policy"], "mean": float(strongest.mean()),
-        "ci": list(bootstrap_ci(strongest)), "std": float(strongest.std()),
-        "per_seed": strongest.tolist(), "per_br_seed": per.tolist(),
-        "mean_br": float(per.mean()), "br_seeds": len(brs),
-        "still_improving": sum(bool(b["still_improving"]) for b in brs),
+        "frozen_policy": s["frozen_policy"], "mean": s["max_mean"], "ci": s["max_ci"],
+        "std": s["max_std"], "per_seed": s["max_br"], "per_br_seed": s["per_br_seed"],
+        "mean_br": s["mean_mean"], "br_seeds": s["br_seeds_done"],
+        "still_improving": s["still_improving"],
         "samples": int(summary["env_steps"]), "payoff_samples": summary.get("payoff_steps", 0),
-        "br_samples": int(brs[0]["br_steps"]),
+        "br_samples": s["br_steps"],
         "paper": p["paper"] if primary else None, "paper_std": p["paper_std"] if primary
         else None,
     }
@@ -236,15 +212,14 @@ def _rank(values):
 def _against_zacl(rows):
     """ZACL's strongest-BR figures against every other method's ranked row."""
     z = next((r for r in rows if r["key"] == "zacl" and r["primary"]), None)
-    if z is None or len(z["per_seed"]) < 2:
+    if z is None:
         return []
     out = []
     for r in rows:
-        if r is z or not r["primary"] or len(r["per_seed"]) < 2:
-            continue
-        out.append({"method": r["method"], "diff": z["mean"] - r["mean"],
-                    "diff_ci": list(bootstrap_diff_ci(z["per_seed"], r["per_seed"])),
-                    "verdict": verdict(z["per_seed"], r["per_seed"], ("ZACL", r["method"]))})
+        d = None if r is z or not r["primary"] else \
+            difference(z["per_seed"], r["per_seed"], ("ZACL", r["method"]))
+        if d is not None:
+            out.append({"method": r["method"], **d})
     return out
 
 
