@@ -78,6 +78,11 @@ class PredatorPreyConfig:
     contact_margin: float = 1e-3
 
 
+#: keep the contact-force sums out of the fusion that stacks them (see ``step_env``); read
+#: when a step is traced, switchable only for ``benchmarks/contact_forces.py``
+CONTACT_BARRIER = True
+
+
 def _typed_kwargs(kwargs: dict) -> dict:
     return typed_kwargs(PredatorPreyConfig, kwargs, "predator-prey")
 
@@ -330,6 +335,12 @@ class PredatorPrey(TeamEnv):
                 fx[i], fy[i] = fx[i] + c * dx, fy[i] + c * dy
                 if j < na:
                     fx[j], fy[j] = fx[j] - c * dx, fy[j] - c * dy
+        # The barrier keeps the sums as their own buffers. Without it, jax 0.12's XLA:CPU
+        # fuses them into the stack below and recomputes every pair's term once per output
+        # element (2.6-2.7M against 0.65M env steps/s at batch 4096; jax 0.10: 1.0-1.1x).
+        # Bit-identical to the code without it on both (benchmarks/contact_forces.py).
+        if CONTACT_BARRIER:
+            fx, fy = jax.lax.optimization_barrier((fx, fy))
         force = jnp.stack([jnp.stack(fx), jnp.stack(fy)], axis=-1)
         # Integrate agents only (obstacles are immovable); mpe2's order.
         a_pos = pos[:na] + vel[:na] * cfg.dt
