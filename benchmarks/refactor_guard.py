@@ -44,6 +44,9 @@ CASES = {
     "lstm-zacl": ("predator-prey", "zacl", ["network=mlp_lstm", "chunk_len=8"], 4, None),
     "hns-zacl": ("hide-and-seek", "zacl", [], 3, None),
     "gmm": ("predator-prey", "zacl", ["sampler=gmm"], 4, None),
+    # rollout = horizon: every episode ends on a rollout's last step (Learner.aligned)
+    "zacl-aligned": ("predator-prey", "zacl", ["rollout_len=12", "p_exp=0.5"], 4, None),
+    "hns-aligned": ("hide-and-seek", "zacl", ["rollout_len=12"], 3, None),
 }
 
 

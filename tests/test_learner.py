@@ -486,3 +486,24 @@ def test_own_ensemble_targets_change_only_the_critics(env):
                zip(jax.tree.leaves(a.critic_params), jax.tree.leaves(b.critic_params),
                    strict=True))
     assert diff > 1e-6
+
+
+def test_aligned_rollouts_draw_only_the_last_steps_starts_and_stay_bit_identical(env):
+    """With every episode ending on a rollout's last step (fixed-length episodes, rollout =
+    horizon), the learner draws only that step's starts: the same training either way."""
+    cfg = dataclasses.replace(CFG, rollout_len=0, p_exp=0.5)  # T = the horizon
+    fast, slow = Trainer(env, cfg), Trainer(env, cfg)
+    assert fast.learner.aligned and not Trainer(env, CFG).learner.aligned  # CFG: T 16, horizon 5
+    slow.learner.aligned = False  # every step's starts drawn, as for any env
+    out = []
+    for tr in (fast, slow):
+        ts = jax.jit(tr.init)(jax.random.PRNGKey(0))
+        it = jax.jit(tr.iterate)
+        for _ in range(3):
+            ts, m = it(ts)
+        out.append(ts)
+    assert int(out[0].buffer.size) > 0 and float(m["from_buffer"]) > 0
+    for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1]), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert make("hide-and-seek").fixed_episode_length and env.fixed_episode_length
+    assert not make("grid-pursuit").fixed_episode_length

@@ -68,6 +68,11 @@ class TeamEnv(abc.ABC):
     state_vector_dim: int
     #: episode length limit (a truncation, not a termination)
     horizon: int
+    #: True when every episode lasts exactly ``horizon`` steps: no termination, and every
+    #: start (rho_0, ``episode_start``, every sampler's) has its clock at 0. A rollout of
+    #: ``horizon`` steps then ends every episode on its last step and no other, so the
+    #: learner draws episode starts for that step only (the same draws)
+    fixed_episode_length: bool = False
     #: human-readable team names, e.g. ("predator", "prey")
     team_names: tuple[str, str] = ("team0", "team1")
     #: least and greatest team-0 reward of one step, or None if unbounded or unknown; PFSP

@@ -89,6 +89,7 @@ def _typed_kwargs(kwargs: dict) -> dict:
 
 class PredatorPrey(TeamEnv):
     team_names = ("predator", "prey")
+    fixed_episode_length = True  # no termination; every start has t = 0
     num_actions = 5
 
     def __init__(self, name: str = "predator-prey", **kwargs):

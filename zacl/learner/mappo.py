@@ -171,6 +171,9 @@ class Learner:
         # (each device holds cfg.num_envs of the envs); None on one device
         self.axis = axis
         self.T = cfg.rollout_len or env.horizon
+        # every episode ends on a rollout's last step and on no other (TeamEnv's
+        # fixed_episode_length): only that step's starts are drawn
+        self.aligned = bool(env.fixed_episode_length) and self.T == env.horizon
         self.B = cfg.num_envs
         self.m = cfg.ensemble
         self.dims = tuple(env.action_dims)
@@ -288,6 +291,8 @@ class Learner:
         def step(carry, xs):
             env_state, obs, ep_ret, stats, hidden, start = carry
             k, t, resets, used = xs
+            if resets is None:  # aligned: no episode ends before the last step
+                resets, used = last_resets, last_used
             k_act, _, k_env = jax.random.split(k, 3)
             actions, logp, logits, actors_h = self.act_step(ts.actor_params, k_act, obs,
                                                             opp_params, hidden["actors"], start)
@@ -339,9 +344,16 @@ class Learner:
         # Every step's candidate starts, drawn before the loop in one batched call (T, B, ...):
         # the same draws as one call per step (each step's own key), at a fraction of the
         # cost (predator-prey's rho_0 is a rejection loop, which then runs once, not T times).
+        # When every episode ends on the last step (``self.aligned``: predator-prey and
+        # hide-and-seek at their defaults), only the last step's starts can be used, so only
+        # they are drawn (from the same key): the rollout is bit-identical either way.
         keys = jax.random.split(key, self.T)
-        step_resets, step_used = jax.vmap(starts)(
-            jax.vmap(lambda k: jax.random.split(k, 3)[1])(keys))
+        draw_keys = jax.vmap(lambda k: jax.random.split(k, 3)[1])(keys)
+        if self.aligned:
+            last_resets, last_used = starts(draw_keys[-1])
+            step_resets = step_used = None
+        else:
+            step_resets, step_used = jax.vmap(starts)(draw_keys)
         (env_state, obs, ep_ret, stats, hidden, _), traj = jax.lax.scan(
             step, carry0, (keys, jnp.arange(self.T), step_resets, step_used))
         stats["info"] = jax.tree.map(lambda x: x / self.T, stats["info"])

@@ -151,6 +151,7 @@ class HideAndSeek(TeamEnv):
     """Hide-and-seek quadrant game; team 0 = hiders, team 1 = seekers."""
 
     team_names = ("hider", "seeker")
+    fixed_episode_length = True  # no termination; every start has t = 0
     num_actions = 11  # the largest head; the learner uses ``action_dims``
     bench_batches = (256, 1024, 4096)
     bench_train_iters = 1  # zacl bench: an attention iteration takes ~30 s on 2 cores
