@@ -505,5 +505,7 @@ def test_aligned_rollouts_draw_only_the_last_steps_starts_and_stay_bit_identical
     assert int(out[0].buffer.size) > 0 and float(m["from_buffer"]) > 0
     for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1]), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert make("hide-and-seek").fixed_episode_length and env.fixed_episode_length
     assert not make("grid-pursuit").fixed_episode_length
+    # active at the defaults of both paper games (rollout = horizon), the SACL layout too
+    for name in ("predator-prey", "predator-prey-sacl", "hide-and-seek"):
+        assert Trainer(make(name), TrainConfig.for_env(name, "zacl")).learner.aligned, name

@@ -338,7 +338,7 @@ class PredatorPrey(TeamEnv):
                     fx[j], fy[j] = fx[j] - c * dx, fy[j] - c * dy
         # The barrier keeps the sums as their own buffers. Without it, jax 0.12's XLA:CPU
         # fuses them into the stack below and recomputes every pair's term once per output
-        # element (2.6-2.7M against 0.65M env steps/s at batch 4096; jax 0.10: 1.0-1.1x).
+        # element (2.4-2.7M against 0.5-0.7M env steps/s at batch 4096; jax 0.10: 1.0-1.1x).
         # Bit-identical to the code without it on both (benchmarks/contact_forces.py).
         if CONTACT_BARRIER:
             fx, fy = jax.lax.optimization_barrier((fx, fy))

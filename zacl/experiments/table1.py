@@ -41,19 +41,19 @@ import json
 import os
 import time
 
-from zacl.config import ConfigError, TrainConfig, apply_overrides, validate
+from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, validate
 from zacl.experiments.responses import best_response, br_seed, difference, strongest
 
-#: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), the
-#: frozen policies to measure (the first is the method's output, the row that is ranked)
+#: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), and
+#: whether to measure the frozen prey both ways (FSP, PFSP: also the policy they do not output)
 METHODS = (
-    ("zacl", "ZACL", "zacl", 1, 96.1, 7.6, ("latest",)),
-    ("selfplay", "Self-play", "selfplay", 1, None, None, ("latest",)),
-    ("fsp", "FSP", "fsp", 1, 114.9, 7.7, ("mixture", "latest")),
-    ("pfsp", "PFSP", "pfsp", 1, 109.2, 10.1, ("latest", "mixture")),
-    ("rnad", "R-NaD", "rnad", 1, 109.0, 7.6, ("latest",)),
-    ("psro", "PSRO", "psro", 1, 306.4, 8.1, ("mixture",)),
-    ("psro3x", "PSRO (3x)", "psro", 3, 176.6, 9.2, ("mixture",)),
+    ("zacl", "ZACL", "zacl", 1, 96.1, 7.6, False),
+    ("selfplay", "Self-play", "selfplay", 1, None, None, False),
+    ("fsp", "FSP", "fsp", 1, 114.9, 7.7, True),
+    ("pfsp", "PFSP", "pfsp", 1, 109.2, 10.1, True),
+    ("rnad", "R-NaD", "rnad", 1, 109.0, 7.6, False),
+    ("psro", "PSRO", "psro", 1, 306.4, 8.1, False),
+    ("psro3x", "PSRO (3x)", "psro", 3, 176.6, 9.2, False),
 )
 DEFAULT_STEPS = 1_000_000
 PAPER_STEPS = 15_000_000
@@ -99,14 +99,17 @@ def _preflight(out, chosen, env, team, steps, seeds, br_mult, br_seeds, override
     training: each method's config, its run (PSRO's budget, a run made for another budget),
     the team, and the best responses' configs and runs. Raises ConfigError or RunDirError
     naming the method."""
-    from zacl.evaluation.exploit import br_config, frozen_capacity
+    from zacl.evaluation.exploit import br_config, frozen_capacity, output_policy
     from zacl.train import Run, RunDirError
 
     if br_seeds < 1 or br_mult <= 0:
         raise ConfigError("--br-seeds", f"need --br-seeds >= 1 and --br-mult > 0, got "
                           f"{br_seeds} and {br_mult}")
     plans = []
-    for key, label, algo, mult, paper, paper_std, policies in chosen:
+    for key, label, algo, mult, paper, paper_std, both in chosen:
+        # the method's output first (the ranked row), then the other policy if asked
+        out_pol = output_policy(SCHEMES[algo])
+        policies = (out_pol, "latest" if out_pol == "mixture" else "mixture")[:1 + both]
         try:
             cfg = apply_overrides(TrainConfig.for_env(env, algo), overrides or [])
             validate(cfg)
