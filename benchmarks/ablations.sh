@@ -12,6 +12,8 @@
 # checkpoints the current piece) and every finished piece is kept, every interrupted one
 # continues from its checkpoint. Reports: RUNS_DIR/abl-FAMILY/ablate.md (rewritten after
 # every round of best responses, so partial results can be read at any time).
+# A new machine loses RUNS_DIR: `python benchmarks/keep_results.py save` keeps the finished
+# best responses' records in results/ (commit it), and this script puts them back first.
 # Cost on the 2-core VM: per variant ~6M training steps and ~72M best-response steps, so
 # roughly 1 h per variant with both lanes running: 13 variants, about 7 h in all.
 set -euo pipefail
@@ -21,6 +23,7 @@ ZACL=${ZACL:-$PWD/.venv/bin/zacl}
 ENV=${ENV_NAME:-predator-prey}
 mkdir -p "$RUNS"
 source benchmarks/lanes.sh
+restore_results "$RUNS"
 lane() {
   local n=$1; shift
   local cmds=""

@@ -13,3 +13,9 @@ start_lane() {
   nohup bash -c "$cmds" "$name-lane-$n" >> "$log" 2>&1 &
   echo "lane $n: started (log $log)"
 }
+
+#   restore_results RUNS          # put back the results kept in the repository (results/)
+#                                 # that RUNS lacks, e.g. on a new machine (keep_results.py)
+restore_results() {
+  "${PYTHON:-$PWD/.venv/bin/python}" benchmarks/keep_results.py restore --runs "$1"
+}

@@ -12,7 +12,8 @@
 #
 # Two lanes run side by side (one per core) in the background: zacl, fsp, psro; and rnad,
 # pfsp. Logs: RUNS_DIR/sweep-lane-{1,2}.log; reports RUNS_DIR/sweep-FAMILY/compare.md.
-# Resumable like ablations.sh (pause: pkill -INT -f "zacl compare"; run it again).
+# Resumable like ablations.sh (pause: pkill -INT -f "zacl compare"; run it again), and kept
+# across machines the same way (`python benchmarks/keep_results.py save`, then commit results/).
 # Cost on the 2-core VM: ~20 min per setting with both lanes busy, 19 settings, ~3.5 h.
 #
 # Why these settings (predator-prey: 100 envs x 80 steps = 8000 steps per iteration, so
@@ -38,6 +39,7 @@ RUNS=${1:-/work/runs}
 ZACL=${ZACL:-$PWD/.venv/bin/zacl}
 mkdir -p "$RUNS"
 source benchmarks/lanes.sh
+restore_results "$RUNS"
 declare -A METHODS=(
   [zacl]="default=zacl p0_5=zacl,p_exp=0.5 p0_9=zacl,p_exp=0.9 delta0_5=zacl,delta=0.5 delta2=zacl,delta=2"
   [rnad]="default=rnad eta2=rnad,rnad_eta=2 eta10=rnad,rnad_eta=10 reg10=rnad,rnad_reg_every=10 eta2_reg10=rnad,rnad_eta=2,rnad_reg_every=10"

@@ -248,3 +248,56 @@ def test_a_sweep_changes_a_default_only_beyond_noise():
     res = _sweep_result({"default": [70.0, 71.0, 72.0], "b": [80.0, 81.0, 79.0]}, done=2)
     pick, why = cmp.pick_setting(res, "default")
     assert pick == "default" and "provisional: 0/2" in why
+
+
+def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp_path):
+    """benchmarks/keep_results.py: the kept records put back into an empty runs folder;
+    a method whose best responses are all there trains nothing, a method missing one is
+    trained again and keeps the restored records that faced the same policies, and a
+    restored record that faced other policies is trained again."""
+    import importlib.util
+    import shutil
+
+    spec = importlib.util.spec_from_file_location(
+        "keep_results", os.path.join(os.path.dirname(__file__), "..", "benchmarks",
+                                     "keep_results.py"))
+    keep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(keep)
+    runs, kept = tmp_path / "runs", tmp_path / "kept"
+    kw = dict(env="predator-prey", methods=["mappo", "ent=mappo,entropy_coef=0.05"],
+              steps=320, seeds=2, points=1, br_mult=1.0, br_seeds=2, overrides=TINY,
+              br_overrides=["epochs=1", "num_envs=16"], progress=False)
+    first = cmp.compare(str(runs / "c"), **kw, log=lambda *a: None)
+    keep.save(str(runs), str(kept), log=lambda *a: None)
+    rel = sorted(os.path.relpath(os.path.join(t, f), kept) for t, _, fs in os.walk(kept)
+                 for f in fs)
+    assert "c/mappo/at-320/br-1/exploit.json" in rel and "c/compare.json" in rel
+    assert "c/ent/at-320/metrics.jsonl" in rel and not any(r.endswith(".npz") for r in rel)
+
+    # each method lost its br-1 record; mappo's br-0 faced other policies
+    for m in ("mappo", "ent"):
+        os.remove(kept / "c" / m / "at-320" / "br-1" / "exploit.json")
+    path = kept / "c" / "mappo" / "at-320" / "br-0" / "exploit.json"
+    rec = json.loads(path.read_text())
+    path.write_text(json.dumps({**rec, "frozen_sha256": "0" * 64}))
+    shutil.rmtree(runs)
+    assert keep.restore(str(runs), str(kept), log=lambda *a: None) > 0
+    logged = []
+    again = cmp.compare(str(runs / "c"), **kw, log=logged.append)
+    assert sum("training to" in m for m in logged) == 2  # both snapshots trained again
+    assert sum("faced other frozen policies" in m for m in logged) == 1
+    assert sum("best response" in m and "for 320 env steps" in m for m in logged) == 3
+    assert again["rows"] == first["rows"]  # training here is bit-identical
+    ent_br0 = runs / "c" / "ent" / "at-320" / "br-0"
+    assert not (ent_br0 / "restored").exists()  # checked against its snapshot, then kept
+    assert not (ent_br0 / "checkpoint.npz").exists()  # (not trained again)
+
+    # everything kept: nothing is trained, nothing is lost
+    keep.save(str(runs), str(kept), log=lambda *a: None)
+    shutil.rmtree(runs)
+    keep.restore(str(runs), str(kept), log=lambda *a: None)
+    logged = []
+    third = cmp.compare(str(runs / "c"), **kw, log=logged.append)
+    assert not any("training" in m or "best response" in m for m in logged)
+    assert third["rows"] == first["rows"]
+    assert os.path.isfile(runs / "c" / "compare.png")

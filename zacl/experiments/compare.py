@@ -164,8 +164,18 @@ def _train_to(cfg, seeds, steps, run_dir, progress, log, init_hook=None):
                  evaluate=False, log=log)
 
 
+def _finished(out: str, name: str, steps: int, br_seeds: int) -> bool:
+    """Whether every best response to ``name``'s snapshot at ``steps`` is finished."""
+    from zacl.evaluation.exploit import EXPLOIT_FILE
+
+    snap = os.path.join(out, name, f"at-{steps}")
+    return all(os.path.isfile(os.path.join(snap, f"br-{r}", EXPLOIT_FILE))
+               for r in range(br_seeds))
+
+
 def _snapshot(run_dir: str, snap: str, steps: int) -> None:
-    """Copy the run's checkpoint at ``steps`` into ``snap``, a loadable run directory."""
+    """Copy the run's checkpoint at ``steps`` into ``snap``, a loadable run directory
+    (``snap`` may exist already, holding best responses restored from an archive)."""
     from zacl.train import CKPT_FILE, CONFIG_FILE
 
     if os.path.isfile(os.path.join(snap, CKPT_FILE)):
@@ -182,7 +192,12 @@ def _snapshot(run_dir: str, snap: str, steps: int) -> None:
     for name in ("metrics.jsonl",):
         if os.path.isfile(os.path.join(run_dir, name)):
             shutil.copy2(os.path.join(run_dir, name), os.path.join(tmp, name))
-    os.replace(tmp, snap)
+    if not os.path.isdir(snap):
+        os.replace(tmp, snap)
+        return
+    for name in sorted(os.listdir(tmp), key=lambda n: n == CKPT_FILE):  # the checkpoint last
+        os.replace(os.path.join(tmp, name), os.path.join(snap, name))
+    os.rmdir(tmp)
 
 
 def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
@@ -217,6 +232,8 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
         # 1. Training, with a snapshot at every point.
         for m in plan:
             run_dir = os.path.join(out, m["name"], "train")
+            if all(_finished(out, m["name"], p, br_seeds) for p in m["points"]):
+                continue  # e.g. restored from an archive: no snapshot is needed any more
             for p in m["points"]:
                 snap = os.path.join(out, m["name"], f"at-{p}")
                 if os.path.isfile(os.path.join(snap, "checkpoint.npz")):
@@ -357,8 +374,14 @@ def _plot(out, result):
         return
     try:
         plot_compare(result, os.path.join(out, "compare.png"))
-        runs = [os.path.join(out, parse_method(m)[0], "train") for m in result["spec"]["methods"]]
-        runs = [d for d in runs if os.path.isfile(os.path.join(d, "metrics.jsonl"))]
+        last = f"at-{max(r['steps'] for r in result['rows'])}" if result["rows"] else ""
+        runs = []
+        for m in result["spec"]["methods"]:  # the training run, else its last snapshot
+            d = os.path.join(out, parse_method(m)[0], "train")
+            if not os.path.isfile(os.path.join(d, "metrics.jsonl")) and last:
+                d = os.path.join(os.path.dirname(d), last)
+            if os.path.isfile(os.path.join(d, "metrics.jsonl")):
+                runs.append(d)
         if runs:
             plot_runs(runs, os.path.join(out, "curves.png"),
                       labels=[os.path.basename(os.path.dirname(d)) for d in runs],

@@ -20,6 +20,9 @@ from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
 
 BR_SEED_OFFSET = 100_000
 BR_SEED_STRIDE = 1000  # best response r of a run uses seed  cfg.seed + offset + r * stride
+#: a file next to an ``exploit.json`` copied back from an archive of results
+#: (``benchmarks/keep_results.py``): the record is checked against its snapshot once there
+RESTORED_FILE = "restored"
 
 
 def br_seed(run_seed: int, r: int) -> int:
@@ -33,13 +36,29 @@ def best_response(frozen_dir: str, team: str, steps: int, out: str, seed: int,
     """One best response to ``team`` of the run in ``frozen_dir``, in ``out``: read when
     finished, continued from its checkpoint when interrupted, else trained from scratch (a
     directory killed before its first checkpoint is started again). ``what`` is logged
-    before any training."""
+    before any training. A finished record restored from an archive (:data:`RESTORED_FILE`)
+    is kept when ``frozen_dir`` holds no checkpoint, or one whose frozen policies have the
+    record's digest; otherwise it is trained again."""
     from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
 
     path = os.path.join(out, EXPLOIT_FILE)
     if os.path.isfile(path):
         with open(path) as f:
-            return json.load(f)
+            rec = json.load(f)
+        marker = os.path.join(out, RESTORED_FILE)
+        if not os.path.isfile(marker) or not os.path.isfile(
+                os.path.join(frozen_dir, "checkpoint.npz")):
+            return rec
+        # restored from an archive next to a snapshot trained again here: keep the record
+        # only if it faced these very policies
+        from zacl.evaluation.exploit import run_frozen_digest
+
+        if rec.get("frozen_sha256") == run_frozen_digest(frozen_dir, team, policy):
+            os.unlink(marker)
+            return rec
+        log(f"{out}: the restored best response faced other frozen policies than "
+            f"{frozen_dir} holds (training is not bit-identical here); training it again")
+        shutil.rmtree(out)
     if os.path.isdir(out) and not os.path.isfile(os.path.join(out, "checkpoint.npz")):
         shutil.rmtree(out)  # killed before its first checkpoint: start again
     if what:
@@ -77,5 +96,5 @@ def difference(a, b, names: tuple[str, str]) -> dict | None:
             "verdict": verdict(a, b, names)}
 
 
-__all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "best_response", "br_seed", "difference",
-           "strongest"]
+__all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "RESTORED_FILE", "best_response", "br_seed",
+           "difference", "strongest"]

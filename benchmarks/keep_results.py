@@ -1,0 +1,115 @@
+"""Keep the results of long comparisons in the repository, and put them back on a new machine.
+
+The long experiments (``benchmarks/ablations.sh``, ``benchmarks/sweeps.sh``) run for more
+hours than one session has, in run directories outside the repository (``/work/runs``),
+and a session may be handed a new machine on which those directories are gone. What took
+the time is the best responses (over 90% of a comparison's steps); the training runs are
+cheap to redo and deterministic. So this keeps, per comparison, only the small text files
+that carry its results:
+
+- its reports (the top-level ``*.json``, ``*.md`` and ``*.png``);
+- every finished best response's record (``METHOD/at-STEPS/br-R/exploit.json``);
+- per method, the training curve of its last snapshot (``METHOD/at-STEPS/metrics.jsonl``).
+
+``save`` copies them from RUNS into ``results/`` (commit that folder); ``restore`` copies
+them back into RUNS where nothing is there yet, never overwriting, and marks every
+restored record. Running the comparison again then skips the methods whose best
+responses are all there, and trains the others again; a restored record is kept only when
+the snapshot trained again here has the very frozen policies its best response faced
+(``exploit.json``'s ``frozen_sha256``), else it is trained again
+(:func:`zacl.experiments.responses.best_response`).
+
+    python benchmarks/keep_results.py save [--runs /work/runs] [--into results]
+    python benchmarks/keep_results.py restore [--runs /work/runs] [--into results]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+
+REPORT_EXT = (".json", ".md", ".png")
+EXPLOIT_FILE = "exploit.json"  # zacl.evaluation.exploit.EXPLOIT_FILE
+RESTORED_FILE = "restored"  # zacl.experiments.responses.RESTORED_FILE
+
+
+def kept_files(comparison: str) -> list[str]:
+    """The paths, relative to ``comparison``, that :func:`save` keeps."""
+    out = [n for n in sorted(os.listdir(comparison))
+           if n.endswith(REPORT_EXT) and os.path.isfile(os.path.join(comparison, n))]
+    for method in sorted(os.listdir(comparison)):
+        mdir = os.path.join(comparison, method)
+        if not os.path.isdir(mdir):
+            continue
+        snaps = sorted((int(d[3:]), d) for d in os.listdir(mdir)
+                       if d.startswith("at-") and d[3:].isdigit())
+        for _, d in snaps:
+            for br in sorted(os.listdir(os.path.join(mdir, d))):
+                if br.startswith("br-") and os.path.isfile(os.path.join(mdir, d, br,
+                                                                        EXPLOIT_FILE)):
+                    out.append(os.path.join(method, d, br, EXPLOIT_FILE))
+        with_curve = [d for _, d in snaps if os.path.isfile(os.path.join(mdir, d,
+                                                                         "metrics.jsonl"))]
+        if with_curve:
+            out.append(os.path.join(method, with_curve[-1], "metrics.jsonl"))
+    return out
+
+
+def comparisons(root: str) -> list[str]:
+    """The comparison directories directly under ``root`` (each has a compare-spec.json)."""
+    if not os.path.isdir(root):
+        return []
+    return [n for n in sorted(os.listdir(root))
+            if os.path.isfile(os.path.join(root, n, "compare-spec.json"))]
+
+
+def save(runs: str, into: str, log=print) -> int:
+    n = 0
+    for name in comparisons(runs):
+        files = kept_files(os.path.join(runs, name))
+        for rel in files:
+            dst = os.path.join(into, name, rel)
+            os.makedirs(os.path.dirname(dst), exist_ok=True)
+            shutil.copy2(os.path.join(runs, name, rel), dst)
+        n += len(files)
+        log(f"{name}: {len(files)} files kept in {os.path.join(into, name)}")
+    return n
+
+
+def restore(runs: str, into: str, log=print) -> int:
+    n = 0
+    for name in comparisons(into):
+        src_root = os.path.join(into, name)
+        done = 0
+        for top, _, files in os.walk(src_root):
+            for f in files:
+                rel = os.path.relpath(os.path.join(top, f), src_root)
+                dst = os.path.join(runs, name, rel)
+                if os.path.exists(dst):
+                    continue
+                os.makedirs(os.path.dirname(dst), exist_ok=True)
+                shutil.copy2(os.path.join(top, f), dst)
+                if f == EXPLOIT_FILE:
+                    open(os.path.join(os.path.dirname(dst), RESTORED_FILE), "w").close()
+                done += 1
+        if done:
+            log(f"{name}: {done} files restored into {os.path.join(runs, name)}")
+        n += done
+    return n
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("action", choices=("save", "restore"))
+    ap.add_argument("--runs", default="/work/runs", help="where the comparisons run")
+    ap.add_argument("--into", default=os.path.join(os.path.dirname(os.path.dirname(
+        os.path.abspath(__file__))), "results"), help="the kept copy (default: results/)")
+    a = ap.parse_args(argv)
+    (save if a.action == "save" else restore)(a.runs, a.into)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
