@@ -421,3 +421,15 @@ def test_bar_keeps_a_width_in_a_terminal_of_zero_columns(columns, width, monkeyp
     last = [f for f in text.replace("\n", "\r").split("\r") if f.strip()][-1]
     assert "50%" in last and "500/1.00k" in last, text
     assert len(last.rstrip()) == width, last
+
+
+def test_no_help_text_shows_a_doubled_percent_sign(capsys):
+    """argparse %-formats help strings but not descriptions or epilogs: a "%%" written into
+    one of those reaches the reader as it stands."""
+    from zacl.cli import build_parser
+
+    names = list(next(a for a in build_parser()._actions if a.dest == "command").choices)
+    assert "table1" in names and "compare" in names
+    for argv in [["--help"]] + [[n, "--help"] for n in names]:
+        code, out, _ = run_cli(argv, capsys)
+        assert code == 0 and "%%" not in out, argv

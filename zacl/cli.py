@@ -297,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
         "predator-prey (seeds vmapped), freeze each prey (FSP and PFSP both as their latest "
         "policy and as their pool's mixture), train --br-seeds MAPPO best responses against "
         "it for --br-mult times the method's own training samples, and write DIR/table1.md "
-        "(strongest best response per seed, mean and 95%% bootstrap interval, ZACL against "
+        "(strongest best response per seed, mean and 95% bootstrap interval, ZACL against "
         "every method), DIR/table1.json, DIR/table1.png and DIR/curves.png. Running the same "
         "command again resumes where it stopped.",
         epilog="examples:\n  zacl table1 --out runs/table1                 # 1M steps x 3 "
