@@ -803,3 +803,41 @@ def test_pp_legacy_kwargs_rebuild_v01():
     assert np.abs(np.asarray(s.pos)).max() <= 0.5
     assert make("predator-prey-sacl").legacy_kwargs() == {"valid_spawns": False,
                                                           "state_velocities": False}
+
+
+@pytest.mark.parametrize("name,module,flag", [
+    ("predator-prey", "zacl.envs.predator_prey", "CONTACT_BARRIER"),
+    ("hide-and-seek", "zacl.envs.hide_and_seek.env", "TRIG_BARRIER")])
+def test_the_physics_barriers_leave_the_step_as_it_was(name, module, flag, monkeypatch):
+    """The optimisation barriers that keep jax 0.12 from recomputing shared terms per output
+    element (docs/design.md, "Python 3.12 and jax 0.12"): one step from states along random
+    rollouts, with and without. Bit-identical on jax 0.10; hide-and-seek's may move by an
+    ulp on jax 0.12, whose results are that far from 0.10's anyway."""
+    import importlib
+
+    mod = importlib.import_module(module)
+    env = make(name)
+    key = jax.random.PRNGKey(3)
+
+    def body(s, k):
+        ks = jax.random.split(k, s.t.shape[0])
+        s2 = jax.vmap(env.step_env)(ks, s, jax.vmap(env.random_actions)(ks))[0]
+        return s2, s2
+
+    s0 = jax.vmap(env.sample_initial_state)(jax.random.split(key, 32))
+    states = jax.jit(lambda s: jax.lax.scan(body, s, jax.random.split(key, 20)))(s0)[1]
+    states = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), states)
+    keys = jax.random.split(jax.random.PRNGKey(9), states.t.shape[0])
+    actions = jax.vmap(env.random_actions)(keys)
+    outs = []
+    for on in (True, False):
+        monkeypatch.setattr(mod, flag, on)
+        e = make(name)  # traced anew
+        outs.append(jax.tree.leaves(jax.jit(jax.vmap(e.step_env))(keys, states, actions)[:2]))
+    exact = name == "predator-prey" or tuple(map(int, jax.__version__.split(".")[:2])) < (0, 11)
+    for x, y in zip(*outs, strict=True):
+        if exact:
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+        else:
+            np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64),
+                                       rtol=1e-5, atol=1e-5)

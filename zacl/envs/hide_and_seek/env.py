@@ -25,6 +25,10 @@ from zacl.envs.hide_and_seek import physics as ph
 from zacl.envs.hide_and_seek import vision as vi
 
 F32 = jnp.float32
+#: compute the objects' cos and sin in the contact solver as their own buffers (see
+#: ``_contacts``); read when a step is traced, switchable only for
+#: ``benchmarks/contact_forces.py``
+TRIG_BARRIER = True
 AGENT_FEATURES = ("x", "y", "vx", "vy", "cos", "sin", "angvel", "z", "is_hider", "is_seeker",
                   "holding")
 OBJECT_FEATURES = ("x", "y", "vx", "vy", "cos", "sin", "angvel", "locked_by_hider",
@@ -575,6 +579,13 @@ class HideAndSeek(TeamEnv):
         if no:
             ox, oy = opos[:, 0], opos[:, 1]
             ocs, osn = jnp.cos(oang), jnp.sin(oang)
+            if TRIG_BARRIER:
+                # jax 0.12's XLA:CPU fuses cos and sin into the many loop fusions of the
+                # pair terms below, and a loop fusion recomputes them per output element:
+                # 1.6x faster with the barrier there (115k against 72k env steps/s at batch
+                # 1024); jax 0.10 keeps them apart anyway: bit-identical, as fast. On jax
+                # 0.12 the results move by an ulp or so (as far as 0.12 is from 0.10).
+                ocs, osn = jax.lax.optimization_barrier((ocs, osn))
         # 1. object - object
         if no > 1:
             ov, nx, ny = ph.obb_obb(ox[:, None], oy[:, None], ocs[:, None], osn[:, None], h, h,
