@@ -62,6 +62,7 @@ class TrainConfig:
     frozen_network: str = ""
     ensemble: int = 0  # critics per team; 0 = by algo (zacl 3, mappo 1)
     ensemble_targets: str = "own"  # own (each member's own GAE return) | shared (the mean's)
+    shuffle: str = "sort"  # minibatch permutations: sort (jax.random.permutation) | feistel
     # ZACL curriculum (paper Table 2, SPEC 2)
     curriculum: bool | None = None  # None = by algo (on for zacl, off for mappo)
     p_exp: float = 0.7
@@ -191,6 +192,9 @@ KEY_HELP = {
     "ensemble_targets": "critic targets: own (each member regresses on the GAE return "
                         "bootstrapped on its own value; default) | shared (every member on "
                         "that of the ensemble mean)",
+    "shuffle": "PPO's minibatch permutations: sort (jax.random.permutation; default) | "
+               "feistel (the same kind of random permutation without a sort, 9x cheaper to "
+               "draw; zacl/learner/shuffle.py)",
     "curriculum": "state-buffer curriculum: true | false | auto (on for zacl only); "
                   "also --curriculum zacl|none",
     "p_exp": "probability that an episode starts from the buffer",
@@ -498,6 +502,8 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.ensemble_targets not in ("shared", "own"):
         raise ConfigError("--set ensemble_targets", f"must be shared or own, got "
                           f"{cfg.ensemble_targets!r}")
+    if cfg.shuffle not in ("sort", "feistel"):
+        raise ConfigError("--set shuffle", f"must be sort or feistel, got {cfg.shuffle!r}")
     if cfg.rescore not in ("latest", "running_average", "stale"):
         raise ConfigError("--set rescore", "must be latest, running_average or stale")
     if not cfg.hidden or any(h < 1 for h in cfg.hidden):

@@ -36,6 +36,7 @@ from flax import struct
 from zacl.config import ConfigError, TrainConfig
 from zacl.envs.base import TeamEnv, where_batch
 from zacl.learner.gae import gae, td_errors
+from zacl.learner.shuffle import permutation
 from zacl.learner.value_norm import ValueNorm
 from zacl.networks import Actor, CriticEnsemble
 from zacl.networks.heads import logp_heads, sample_heads
@@ -527,8 +528,8 @@ class Learner:
             if self.recurrent:
                 k, k_chunks = jax.random.split(k)
                 cmb = self.chunk_mb
-                chunk_idx = jax.random.permutation(k_chunks, self.n_chunks)[: n_mb * cmb]
-            perms = jax.vmap(lambda kk: jax.random.permutation(kk, n)[: n_mb * mb])(
+                chunk_idx = permutation(cfg.shuffle, k_chunks, self.n_chunks)[: n_mb * cmb]
+            perms = jax.vmap(lambda kk: permutation(cfg.shuffle, kk, n)[: n_mb * mb])(
                 jax.random.split(k, m + 1)).reshape(m + 1, n_mb, mb).transpose(1, 0, 2)
             xs = (chunk_idx.reshape(n_mb, cmb), perms) if self.recurrent else perms
 
