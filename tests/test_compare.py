@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+import jax
 import numpy as np
 import pytest
 
@@ -273,6 +274,8 @@ def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp
                  for f in fs)
     assert "c/mappo/at-320/br-1/exploit.json" in rel and "c/compare.json" in rel
     assert "c/ent/at-320/metrics.jsonl" in rel and not any(r.endswith(".npz") for r in rel)
+    rec = json.loads((kept / "c" / "ent" / "at-320" / "br-0" / "exploit.json").read_text())
+    assert len(rec["frozen_sha256"]) == 64 and rec["platform"]["jax"] == jax.__version__
 
     # each method lost its br-1 record; mappo's br-0 faced other policies
     for m in ("mappo", "ent"):

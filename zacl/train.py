@@ -249,6 +249,29 @@ class Run:
                 "env_params": env_params(self.env)}
 
 
+def platform_record() -> dict:
+    """What a result was computed with beyond the config: library versions and the CPU
+    (float results differ between machines and versions; this says which ones)."""
+    import platform
+    from importlib import metadata
+
+    libs = {}
+    for name in ("jax", "jaxlib", "flax", "optax", "numpy"):
+        try:
+            libs[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:  # pragma: no cover - always installed
+            libs[name] = None
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")),
+                       cpu)
+    except OSError:
+        pass
+    return {"python": platform.python_version(), **libs, "cpu": cpu,
+            "devices": [str(d) for d in jax.devices()]}
+
+
 def _checked(iterate):
     """``iterate`` with one more metric, ``nonfinite``: 1.0 when any float metric, actor or
     critic parameter, optimiser state or value normaliser came out NaN or infinite (one
