@@ -481,9 +481,13 @@ def plot_compare(result: dict, out_png: str) -> str:
             ax.scatter([r["steps"]] * len(r["max_br"]), r["max_br"], color=c, s=10, alpha=0.6)
     ax.set_xlabel("training env steps (per seed)")
     ax.set_ylabel(f"best-response return vs frozen {spec['team']}")
-    ax.set_title(f"{spec['env']}: exploitability (strongest of {spec['br_seeds']} BRs at "
-                 f"{spec['br_mult']:g}x budget; {spec['seeds']} seeds, 95% bootstrap band)",
-                 fontsize=9)
+    done = sorted({r["br_seeds_done"] for r in result["rows"]})  # a run still going: fewer
+    of = f"{spec['br_seeds']} BRs"
+    if done and done != [spec["br_seeds"]]:
+        lo, hi = done[0], done[-1]
+        of = f"{lo if lo == hi else f'{lo}-{hi}'} of {of} so far"
+    ax.set_title(f"{spec['env']}: exploitability (strongest of {of} at {spec['br_mult']:g}x "
+                 f"budget;\n{spec['seeds']} seeds, 95% bootstrap band)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
