@@ -509,3 +509,27 @@ def test_aligned_rollouts_draw_only_the_last_steps_starts_and_stay_bit_identical
     # active at the defaults of both paper games (rollout = horizon), the SACL layout too
     for name in ("predator-prey", "predator-prey-sacl", "hide-and-seek"):
         assert Trainer(make(name), TrainConfig.for_env(name, "zacl")).learner.aligned, name
+
+
+def test_the_feistel_shuffle_trains_and_only_changes_the_minibatches(env):
+    """``shuffle=feistel`` draws other minibatches from the same key: after one iteration
+    the parameters differ from the default's, the rollout's statistics do not, and
+    training stays finite; the default is unchanged ``jax.random.permutation``."""
+    out = []
+    for shuffle in ("sort", "feistel"):
+        tr = Trainer(env, dataclasses.replace(CFG, shuffle=shuffle))
+        ts = jax.jit(tr.init)(jax.random.PRNGKey(0))
+        ts, m = jax.jit(tr.iterate)(ts)
+        out.append((ts, m))
+    (a, ma), (b, mb) = out
+    assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(b.actor_params))
+    assert any(not np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
+               zip(jax.tree.leaves(a.actor_params), jax.tree.leaves(b.actor_params), strict=True))
+    rollout = [k for k in ma if "return" in k or k == "episodes"]
+    assert rollout
+    for k in rollout:  # the rollout came before the update: its figures are the same
+        np.testing.assert_array_equal(np.asarray(ma[k]), np.asarray(mb[k]))
+    from zacl.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match="shuffle"):
+        validate(dataclasses.replace(CFG, shuffle="random"))
