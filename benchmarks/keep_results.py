@@ -30,9 +30,10 @@ import os
 import shutil
 import sys
 
+from zacl.evaluation.exploit import EXPLOIT_FILE
+from zacl.experiments.responses import RESTORED_FILE
+
 REPORT_EXT = (".json", ".md", ".png")
-EXPLOIT_FILE = "exploit.json"  # zacl.evaluation.exploit.EXPLOIT_FILE
-RESTORED_FILE = "restored"  # zacl.experiments.responses.RESTORED_FILE
 
 
 def kept_files(comparison: str) -> list[str]:
