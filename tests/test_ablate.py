@@ -59,6 +59,7 @@ def test_ablate_runs_a_family_end_to_end(tmp_path, capsys):
     out = tmp_path / "abl"
     args = ["ablate", "p_exp", "predator-prey", "--out", str(out), "--steps", "512",
             "--seeds", "2", "--points", "1", "--br-seeds", "1", "--br-mult", "1",
+            "--br-max-mult", "1",
             "--no-progress", *[x for s in small for x in ("--set", s)],
             *[x for s in small if not s.startswith("capacity") and not s.startswith("max_")
               for x in ("--br-set", s)]]

@@ -57,7 +57,8 @@ def test_compare_end_to_end_and_resume(tmp_path):
     out = str(tmp_path / "cmp")
     kw = dict(env="predator-prey", methods=["mappo", "ent=mappo,entropy_coef=0.05"],
               steps=320, seeds=2, points=1, br_mult=1.0, br_seeds=1, overrides=TINY,
-              br_overrides=["epochs=1", "num_envs=16"], progress=False, log=lambda *a: None)
+              br_overrides=["epochs=1", "num_envs=16"], br_max_mult=1.0, progress=False,
+              log=lambda *a: None)
     res = cmp.compare(out, **kw)
     assert [r["method"] for r in res["rows"]] == ["mappo", "ent"]
     for r in res["rows"]:
@@ -137,6 +138,70 @@ def test_best_response_reads_a_finished_one_without_training(tmp_path):
     assert br_seed(7, 2) == 7 + 100_000 + 2 * 1000
 
 
+def test_settled_best_responses():
+    from zacl.experiments.responses import settled
+
+    assert settled(_record([1.0], still=False, steps=640), 640, 2560)
+    assert not settled(_record([1.0], still=True, steps=640), 640, 2560)  # trains on
+    assert settled(_record([1.0], still=True, steps=2560), 640, 2560)  # at its cap
+    assert not settled(_record([1.0], still=False, steps=320), 640, 2560)  # too short
+    assert settled(_record([1.0], still=True, steps=640), 640)  # no cap: never trains on
+
+
+def _tiny_frozen_run(path):
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.train import Run, train
+
+    cfg = apply_overrides(TrainConfig.for_env("predator-prey", "mappo"), TINY)
+    train(Run(cfg, 2, 320, str(path)), progress=False, evaluate=False, log=lambda *a: None)
+    return str(path)
+
+
+def test_a_still_improving_best_response_trains_on_exactly_and_stale_settings_are_redone(
+        tmp_path, monkeypatch):
+    """A response flagged still improving trains on from its checkpoint, its budget doubled,
+    up to max_steps, and equals one trained to that budget in one go; one trained with other
+    settings than exploit would use now is moved aside and trained again."""
+    from zacl.evaluation import exploit
+    from zacl.experiments.responses import best_response
+    from zacl.train import load_run, load_state
+
+    frozen = _tiny_frozen_run(tmp_path / "run")
+    over = ["epochs=1", "num_envs=16"]
+    monkeypatch.setattr(exploit, "still_improving", lambda curve: True)
+    logged = []
+    a = best_response(frozen, "prey", 320, str(tmp_path / "a"), 7, overrides=over,
+                      progress=False, log=logged.append, max_steps=1280)
+    assert a["br_steps"] == 1280 and a["still_improving"]  # stopped at its cap
+    assert sum("still improving after" in m for m in logged) == 2  # 320 -> 640 -> 1280
+    assert a["config"]["minibatches"] == exploit.br_defaults("predator-prey").get(
+        "minibatches", 2)
+    b = best_response(frozen, "prey", 1280, str(tmp_path / "b"), 7, overrides=over,
+                      progress=False, log=lambda *a: None)
+    assert a["per_seed"] == b["per_seed"]  # training on is exact
+    pa, pb = (load_state(load_run(str(tmp_path / d)))[0].actor_params for d in "ab")
+    assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(pa), jax.tree.leaves(pb),
+                                                     strict=True))
+    # read again: settled at its cap, nothing trained
+    logged = []
+    again = best_response(frozen, "prey", 320, str(tmp_path / "a"), 7, overrides=over,
+                          progress=False, log=logged.append, max_steps=1280)
+    assert again == a and not logged
+    # it stopped improving: it is not trained on
+    monkeypatch.setattr(exploit, "still_improving", lambda curve: False)
+    c = best_response(frozen, "prey", 320, str(tmp_path / "c"), 7, overrides=over,
+                      progress=False, log=lambda *a: None, max_steps=1280)
+    assert c["br_steps"] == 320
+    # other settings now (here a changed override): moved aside, trained again
+    logged = []
+    d = best_response(frozen, "prey", 320, str(tmp_path / "c"), 7,
+                      overrides=[*over, "lr=3e-4"], progress=False, log=logged.append)
+    assert d["config"]["lr"] == 3e-4 and c["config"]["lr"] != 3e-4
+    assert any("other settings: lr=" in m for m in logged), logged
+    old = json.loads((tmp_path / "superseded-c" / "exploit.json").read_text())
+    assert old == c  # nothing is lost
+
+
 def test_the_frozen_policy_is_what_the_method_outputs():
     from zacl.evaluation.exploit import output_policy
 
@@ -152,7 +217,7 @@ def test_compare_freezes_the_mixture_of_fsp_and_psro(tmp_path):
                       methods=["fsp", "psro=psro,psro_population=2,psro_eval_episodes=4"],
                       steps=640, seeds=2, points=1, br_mult=1.0, br_seeds=1,
                       overrides=TINY + ["groups=2", "snapshot_every=1"],
-                      br_overrides=["epochs=1", "num_envs=16"], progress=False,
+                      br_overrides=["epochs=1", "num_envs=16"], br_max_mult=1.0, progress=False,
                       log=lambda *a: None)
     frozen = {r["method"]: r["frozen_policy"] for r in res["rows"]}
     assert "mixture" in frozen["fsp"] and "fsp pool" in frozen["fsp"], frozen
@@ -199,7 +264,8 @@ def test_table1_end_to_end_strongest_of_several_best_responses(tmp_path):
     from zacl.experiments.table1 import table1
 
     out = str(tmp_path / "t1")
-    kw = dict(steps=320, seeds=2, br_mult=1.0, br_seeds=2, methods=["selfplay", "fsp"],
+    kw = dict(steps=320, seeds=2, br_mult=1.0, br_max_mult=1.0, br_seeds=2,
+              methods=["selfplay", "fsp"],
               overrides=TINY + ["groups=2", "snapshot_every=1"], progress=False,
               log=lambda *a: None)
     res = table1(out, **kw)
@@ -267,7 +333,7 @@ def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp
     runs, kept = tmp_path / "runs", tmp_path / "kept"
     kw = dict(env="predator-prey", methods=["mappo", "ent=mappo,entropy_coef=0.05"],
               steps=320, seeds=2, points=1, br_mult=1.0, br_seeds=2, overrides=TINY,
-              br_overrides=["epochs=1", "num_envs=16"], progress=False)
+              br_overrides=["epochs=1", "num_envs=16"], br_max_mult=1.0, progress=False)
     first = cmp.compare(str(runs / "c"), **kw, log=lambda *a: None)
     keep.save(str(runs), str(kept), log=lambda *a: None)
     rel = sorted(os.path.relpath(os.path.join(t, f), kept) for t, _, fs in os.walk(kept)

@@ -13,6 +13,7 @@ import os
 import sys
 
 from zacl.config import ALGOS, CURRICULA, ConfigError, TrainConfig, apply_overrides, validate
+from zacl.experiments.responses import DEFAULT_BR_MAX_MULT
 
 EPILOG_TRAIN = """\
 examples:
@@ -308,6 +309,10 @@ def build_parser() -> argparse.ArgumentParser:
     tb.add_argument("--br-mult", type=float, default=2.0, metavar="X",
                     help="best-response env steps as a multiple of the method's own training "
                     "samples (default 2)")
+    tb.add_argument("--br-max-mult", type=float, default=DEFAULT_BR_MAX_MULT, metavar="X",
+                    help="a best response still improving at the end of its budget trains "
+                    "on, its budget doubled each time, up to this multiple (default "
+                    f"{DEFAULT_BR_MAX_MULT:g}; --br-max-mult equal to --br-mult: never)")
     tb.add_argument("--br-seeds", type=_positive_int, default=3, metavar="R",
                     help="independent best responses per frozen policy; per training seed "
                     "the strongest counts (default 3)")
@@ -352,6 +357,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="snapshots along training, evenly spaced (default 3)")
     cp.add_argument("--br-mult", type=float, default=2.0, metavar="X",
                     help="best-response budget as a multiple of the snapshot's (default 2)")
+    cp.add_argument("--br-max-mult", type=float, default=DEFAULT_BR_MAX_MULT, metavar="X",
+                    help="a best response still improving at the end of its budget trains "
+                    "on, its budget doubled each time, up to this multiple of the "
+                    f"snapshot's (default {DEFAULT_BR_MAX_MULT:g}; equal to --br-mult: never)")
     cp.add_argument("--br-seeds", type=_positive_int, default=3, metavar="R",
                     help="independent best responses per snapshot (default 3)")
     cp.add_argument("--team", default="prey", help="the team to freeze (default prey)")
@@ -578,8 +587,8 @@ def _table1(args) -> int:
     def run():
         validate(apply_overrides(TrainConfig(), args.set))
         table1(args.out, steps=steps, seeds=seeds, br_mult=args.br_mult,
-               br_seeds=args.br_seeds, methods=methods, overrides=args.set,
-               progress=not args.no_progress)
+               br_max_mult=args.br_max_mult, br_seeds=args.br_seeds, methods=methods,
+               overrides=args.set, progress=not args.no_progress)
 
     return _experiment(prog, args.out, run, lambda: format_table(args.out),
                        "table1.md, table1.json, table1.png, curves.png")
@@ -623,7 +632,7 @@ def _compare(args) -> int:
         compare(args.out, args.env, methods, steps=args.steps, seeds=args.seeds,
                 points=args.points, br_mult=args.br_mult, br_seeds=args.br_seeds,
                 team=args.team, overrides=args.set, br_overrides=args.br_set,
-                progress=not args.no_progress)
+                progress=not args.no_progress, br_max_mult=args.br_max_mult)
 
     return _experiment(prog, args.out, run, lambda: format_report(args.out),
                        "compare.md, compare.json, compare.png, curves.png")
@@ -637,6 +646,8 @@ def _bad_comparison_args(args) -> str | None:
         return f"ENV: unknown environment {args.env!r} (choose from {', '.join(registered())})"
     if not args.br_mult > 0:
         return f"--br-mult: must be > 0, got {args.br_mult}"
+    if not args.br_max_mult >= args.br_mult:
+        return f"--br-max-mult: must be >= --br-mult ({args.br_mult:g}), got {args.br_max_mult:g}"
     return None
 
 
@@ -655,7 +666,8 @@ def _ablate(args) -> int:
         ablate(args.out, args.family, args.env, steps=args.steps, seeds=args.seeds,
                points=args.points, br_mult=args.br_mult, br_seeds=args.br_seeds,
                team=args.team, overrides=args.set, br_overrides=args.br_set,
-               progress=not args.no_progress, start=args.start)
+               progress=not args.no_progress, start=args.start,
+               br_max_mult=args.br_max_mult)
 
     if args.start is not None and not os.path.isfile(os.path.join(args.start, "config.json")):
         return _fail(prog, f"--from: {args.start} is not a zacl run directory (no config.json)")

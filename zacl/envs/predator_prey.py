@@ -91,6 +91,11 @@ class PredatorPrey(TeamEnv):
     team_names = ("predator", "prey")
     fixed_episode_length = True  # no termination; every start has t = 0
     num_actions = 5
+    #: a best response's own PPO settings (zacl.evaluation.exploit.br_config): 8x the
+    #: training's gradient steps per sample and twice its step size. Against a ZACL prey
+    #: trained for 2M steps these reach a 33% higher return in the same 4M steps than the
+    #: training defaults (282 against 212; benchmarks/br_tuning.py, docs/zerosum.md)
+    br_defaults = {"minibatches": 16, "lr": 1e-3}
 
     def __init__(self, name: str = "predator-prey", **kwargs):
         cfg = PredatorPreyConfig(**_typed_kwargs(kwargs))

@@ -23,6 +23,7 @@ import os
 import shutil
 
 from zacl.experiments.compare import collect, compare, parse_method
+from zacl.experiments.responses import DEFAULT_BR_MAX_MULT
 
 #: family -> (paper figure, variants as ``NAME=zacl,key=value`` specs, the paper's claims
 #: as (better, worse) pairs; ``("a", "b", "at least")``: a at least as good as b)
@@ -108,7 +109,8 @@ def report(out: str, family: str) -> dict:
 def ablate(out: str, family: str, env: str = "predator-prey", steps: int = 2_000_000,
            seeds: int = 3, points: int = 3, br_mult: float = 2.0, br_seeds: int = 3,
            team: str = "prey", overrides=(), br_overrides=(), progress: bool = True,
-           log=print, start: str | None = None) -> dict:
+           log=print, start: str | None = None,
+           br_max_mult: float = DEFAULT_BR_MAX_MULT) -> dict:
     """Run (or resume) the ``family`` ablation in ``out``; see the module docstring.
     ``start``: a run directory every variant starts from (``--from``; the paper runs its
     hide-and-seek ablations from a checkpoint after fort-building)."""
@@ -120,7 +122,7 @@ def ablate(out: str, family: str, env: str = "predator-prey", steps: int = 2_000
     compare(out, env, FAMILIES[family][1], steps=steps, seeds=seeds, points=points,
             br_mult=br_mult, br_seeds=br_seeds, team=team, overrides=overrides,
             br_overrides=br_overrides, progress=progress, log=log,
-            after_round=lambda: report(out, family), start=start)
+            after_round=lambda: report(out, family), start=start, br_max_mult=br_max_mult)
     return report(out, family)
 
 

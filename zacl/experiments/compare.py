@@ -36,7 +36,14 @@ import shutil
 import time
 
 from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, validate
-from zacl.experiments.responses import best_response, br_seed, difference, strongest
+from zacl.experiments.responses import (
+    DEFAULT_BR_MAX_MULT,
+    best_response,
+    br_seed,
+    difference,
+    settled,
+    strongest,
+)
 
 COMPARE_FILE = "compare.json"
 
@@ -69,7 +76,8 @@ def budget_points(steps: int, points: int, steps_per_iteration: int) -> list[int
     return [m * steps_per_iteration for m in marks]
 
 
-def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team):
+def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team,
+          br_max_mult=None):
     """Validate everything up front (nothing is trained before every check passed)."""
     from zacl.envs import make
 
@@ -78,6 +86,9 @@ def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team
                           f"for a confidence interval worth reading), got {seeds}")
     if br_seeds < 1 or br_mult <= 0:
         raise ConfigError("--br-seeds", "need br_seeds >= 1 and br_mult > 0")
+    if br_max_mult is not None and br_max_mult < br_mult:
+        raise ConfigError("--br-max-mult", f"must be >= --br-mult ({br_mult:g}), got "
+                          f"{br_max_mult:g}")
     names = make(env).team_names
     if team not in names:
         raise ConfigError("--team", f"{env} has teams {names[0]!r} and {names[1]!r}, not "
@@ -164,13 +175,23 @@ def _train_to(cfg, seeds, steps, run_dir, progress, log, init_hook=None):
                  evaluate=False, log=log)
 
 
-def _finished(out: str, name: str, steps: int, br_seeds: int) -> bool:
-    """Whether every best response to ``name``'s snapshot at ``steps`` is finished."""
+def _finished(out: str, name: str, steps: int, br_seeds: int, br_mult: float,
+              br_max_mult: float) -> bool:
+    """Whether every best response to ``name``'s snapshot at ``steps`` is finished: its
+    record is there, says what it was trained with, and needs no more training."""
     from zacl.evaluation.exploit import EXPLOIT_FILE
 
     snap = os.path.join(out, name, f"at-{steps}")
-    return all(os.path.isfile(os.path.join(snap, f"br-{r}", EXPLOIT_FILE))
-               for r in range(br_seeds))
+    for r in range(br_seeds):
+        path = os.path.join(snap, f"br-{r}", EXPLOIT_FILE)
+        if not os.path.isfile(path):
+            return False
+        with open(path) as f:
+            rec = json.load(f)
+        if "config" not in rec or not settled(rec, int(round(br_mult * steps)),
+                                              int(round(br_max_mult * steps))):
+            return False
+    return True
 
 
 def _snapshot(run_dir: str, snap: str, steps: int) -> None:
@@ -203,17 +224,22 @@ def _snapshot(run_dir: str, snap: str, steps: int) -> None:
 def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
             steps: int = 5_000_000, seeds: int = 3, points: int = 3, br_mult: float = 2.0,
             br_seeds: int = 3, team: str = "prey", overrides=(), br_overrides=(),
-            progress: bool = True, log=print, after_round=None, start: str | None = None) -> dict:
+            progress: bool = True, log=print, after_round=None, start: str | None = None,
+            br_max_mult: float = DEFAULT_BR_MAX_MULT) -> dict:
     """See the module docstring. ``after_round()`` is called after every round of best
     responses, once compare's own report is written (``zacl ablate`` writes its own).
     ``start``: a run directory every method starts from (:func:`start_from`); ``steps``
-    and the points then count from there."""
-    plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team)
+    and the points then count from there. ``br_max_mult``: a best response still improving
+    at ``br_mult`` times the snapshot's budget trains on, its budget doubled each time, up
+    to this multiple (:func:`zacl.experiments.responses.best_response`)."""
+    plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team,
+                 br_max_mult)
     from zacl.rundir import RunLock
 
     with RunLock(out):  # one process on a comparison at a time
         spec = {"env": env, "methods": list(methods), "steps": steps, "seeds": seeds,
-                "points": points, "br_mult": br_mult, "br_seeds": br_seeds, "team": team,
+                "points": points, "br_mult": br_mult, "br_max_mult": br_max_mult,
+                "br_seeds": br_seeds, "team": team,
                 "overrides": list(overrides), "br_overrides": list(br_overrides)}
         if start is not None:
             spec["start"] = os.path.abspath(start)
@@ -221,6 +247,13 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
         if os.path.isfile(spec_path):
             with open(spec_path) as f:
                 old = json.load(f)
+            if "br_max_mult" not in old and {**old, "br_max_mult": br_max_mult} == spec:
+                # made before responses trained on while improving: they do from now on
+                log(f"{out}: best responses still improving now train on up to "
+                    f"{br_max_mult:g}x (--br-max-mult)")
+                with open(spec_path, "w") as f:
+                    json.dump(spec, f, indent=2)
+                old = spec
             if old != spec:
                 diff = sorted(k for k in spec if old.get(k) != spec[k])
                 raise ConfigError("--out", f"{out} holds a comparison with other options "
@@ -232,7 +265,8 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
         # 1. Training, with a snapshot at every point.
         for m in plan:
             run_dir = os.path.join(out, m["name"], "train")
-            if all(_finished(out, m["name"], p, br_seeds) for p in m["points"]):
+            if all(_finished(out, m["name"], p, br_seeds, br_mult, br_max_mult)
+                   for p in m["points"]):
                 continue  # e.g. restored from an archive: no snapshot is needed any more
             for p in m["points"]:
                 snap = os.path.join(out, m["name"], f"at-{p}")
@@ -253,6 +287,7 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
                     best_response(snap, team, br_steps, os.path.join(snap, f"br-{r}"),
                                   br_seed(m["cfg"].seed, r), overrides=br_overrides,
                                   progress=progress, log=log,
+                                  max_steps=int(round(br_max_mult * p)),
                                   what=f"{m['name']} at {p:,}: best response {r + 1}/"
                                   f"{br_seeds} for {br_steps:,} env steps")
             result = collect(out)  # a report after every round of best responses
@@ -335,6 +370,19 @@ def pick_setting(result: dict, default: str) -> tuple[str, str]:
     return default, f"{best['method']} is lowest but tied with the default" + note
 
 
+def br_steps_text(r: dict) -> str:
+    """A summary row's best-response budget: "4.00M", or "4.00M-8.00M" when some trained
+    on longer than others."""
+    lo, hi = r.get("br_steps_min", r["br_steps"]), r["br_steps"]
+    return f"{hi / 1e6:.2f}M" if lo == hi else f"{lo / 1e6:.2f}M-{hi / 1e6:.2f}M"
+
+
+def _trained_on(spec: dict) -> str:
+    m = spec.get("br_max_mult")
+    return "" if m is None or m <= spec["br_mult"] else \
+        f", trained on while still improving, budget doubled each time, up to {m:g}x"
+
+
 def _write_md(out, result):
     spec = result["spec"]
     lines = [f"# Exploitability of the {spec['team']} along training ({spec['env']})", "",
@@ -342,13 +390,14 @@ def _write_md(out, result):
              f"{spec['steps']:,} env steps per seed, snapshots at {spec['points']} points. "
              f"Against every snapshot {spec['br_seeds']} best responses (MAPPO, no curriculum, "
              f"from the default start distribution, {spec['br_mult']:g}x the snapshot's "
-             "training steps), each evaluated on 1000 episodes per training seed. 'strongest "
+             f"training steps{_trained_on(spec)}), each evaluated on 1000 episodes per "
+             "training seed. 'strongest "
              "BR' takes per training seed the best of its best responses; lower is better. "
              "Intervals: 95% bootstrap over training seeds. One sample = one joint step of "
              "one environment.", "",
              "| method | env steps | frozen | strongest BR: mean [95% CI] | mean BR: mean "
-             "[95% CI] | BR seeds | BRs still improving | per seed (strongest) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "[95% CI] | BR seeds | BR steps | BRs still improving | per seed (strongest) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         frozen = r.get("frozen_policy", "").replace(" policy", "")
         lines.append(
@@ -356,7 +405,8 @@ def _write_md(out, result):
             f"[{r['max_ci'][0]:.1f}, "
             f"{r['max_ci'][1]:.1f}] | {r['mean_mean']:.1f} [{r['mean_ci'][0]:.1f}, "
             f"{r['mean_ci'][1]:.1f}] | {r['br_seeds_done']}/{spec['br_seeds']} | "
-            f"{r['still_improving']} | {', '.join(f'{x:.1f}' for x in r['max_br'])} |")
+            f"{br_steps_text(r)} | {r['still_improving']} | "
+            f"{', '.join(f'{x:.1f}' for x in r['max_br'])} |")
     if result["pairs"]:
         lines += ["", "| env steps | difference (strongest BR) | 95% CI | verdict |",
                   "|---|---|---|---|"]

@@ -20,6 +20,9 @@ from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
 
 BR_SEED_OFFSET = 100_000
 BR_SEED_STRIDE = 1000  # best response r of a run uses seed  cfg.seed + offset + r * stride
+#: how far a still-improving best response trains on by default, as a multiple of the frozen
+#: run's training steps (``--br-max-mult``; benchmarks/br_tuning.py)
+DEFAULT_BR_MAX_MULT = 4.0
 #: a file next to an ``exploit.json`` copied back from an archive of results
 #: (``benchmarks/keep_results.py``): the record is checked against its snapshot once there
 RESTORED_FILE = "restored"
@@ -32,40 +35,119 @@ def br_seed(run_seed: int, r: int) -> int:
 
 def best_response(frozen_dir: str, team: str, steps: int, out: str, seed: int,
                   policy: str = "auto", overrides=(), progress: bool = True, log=print,
-                  what: str = "") -> dict:
+                  what: str = "", max_steps: int | None = None) -> dict:
     """One best response to ``team`` of the run in ``frozen_dir``, in ``out``: read when
     finished, continued from its checkpoint when interrupted, else trained from scratch (a
     directory killed before its first checkpoint is started again). ``what`` is logged
-    before any training. A finished record restored from an archive (:data:`RESTORED_FILE`)
-    is kept when ``frozen_dir`` holds no checkpoint, or one whose frozen policies have the
-    record's digest; otherwise it is trained again."""
-    from zacl.evaluation.exploit import EXPLOIT_FILE, exploit
+    before any training.
+
+    ``max_steps`` (> ``steps``): a response still improving at the end of its ``steps``
+    (``exploit.json``'s ``still_improving``) is trained on from its checkpoint, its budget
+    doubled each time, until it stops improving or reaches ``max_steps``; training on is
+    exact, so the result is the response trained to its final budget in one go.
+
+    A finished response counts only if it was trained with the config :func:`exploit` would
+    use now (the env's best-response defaults may have changed since): otherwise it is
+    moved to ``superseded-br-*`` beside ``out`` and trained again. A record restored from an
+    archive (:data:`RESTORED_FILE`) is kept when ``frozen_dir`` holds no checkpoint, or one
+    whose frozen policies have the record's digest; otherwise it is trained again."""
+    from zacl.evaluation.exploit import exploit
+
+    over = [f"seed={seed}", *overrides]
+    cap = max(steps, max_steps or steps)
+    rec = _kept(frozen_dir, team, out, policy, over, log)
+    while True:
+        ckpt = os.path.isfile(os.path.join(out, "checkpoint.npz"))
+        if rec is None:
+            if os.path.isdir(out) and not ckpt:
+                shutil.rmtree(out)  # killed before its first checkpoint: start again
+            target = steps
+            if what:
+                log(what)
+        else:
+            done = int(rec["br_steps"])
+            if settled(rec, steps, cap) or not os.path.isfile(
+                    os.path.join(frozen_dir, "checkpoint.npz")):
+                return rec  # (without the snapshot it cannot be trained on here)
+            target = steps if done < steps else min(cap, 2 * done)
+            if not ckpt:  # a record kept without its checkpoint: train it from the start
+                shutil.rmtree(out)
+            log(f"{out}: " + (f"trained for {done:,} steps, {steps:,} asked" if done < steps
+                              else f"still improving after {done:,} steps") +
+                f"; training on to {target:,}")
+        rec = exploit(frozen_dir, team, target, out, policy=policy, overrides=over,
+                      progress=progress, log=log, resume=True)
+
+
+def settled(rec: dict, steps: int, max_steps: int | None = None) -> bool:
+    """Whether a finished record needs no more training: it has ``steps`` and either stopped
+    improving or reached ``max_steps``."""
+    done = int(rec["br_steps"])
+    return done >= steps and (not rec["still_improving"] or done >= max(steps, max_steps or 0))
+
+
+def saved_config(out: str) -> dict | None:
+    """The config a best response in ``out`` was trained with (its record's, else its
+    ``config.json``'s), or None when neither says."""
+    from zacl.evaluation.exploit import EXPLOIT_FILE
+    from zacl.train import CONFIG_FILE
+
+    for name, key in ((EXPLOIT_FILE, "config"), (CONFIG_FILE, "config")):
+        path = os.path.join(out, name)
+        if os.path.isfile(path):
+            with open(path) as f:
+                cfg = json.load(f).get(key)
+            if cfg is not None:
+                return cfg
+    return None
+
+
+def _kept(frozen_dir: str, team: str, out: str, policy: str, overrides: list[str],
+          log) -> dict | None:
+    """The finished record in ``out`` if it still counts (see :func:`best_response`), else
+    None, with ``out`` cleared or moved aside as needed."""
+    from zacl.config import TrainConfig
+    from zacl.evaluation.exploit import EXPLOIT_FILE, planned_br_config, run_frozen_digest
+    from zacl.train import CONFIG_FILE
 
     path = os.path.join(out, EXPLOIT_FILE)
+    if not os.path.isdir(out):
+        return None
+    rec = None
     if os.path.isfile(path):
         with open(path) as f:
             rec = json.load(f)
-        marker = os.path.join(out, RESTORED_FILE)
-        if not os.path.isfile(marker) or not os.path.isfile(
-                os.path.join(frozen_dir, "checkpoint.npz")):
-            return rec
-        # restored from an archive next to a snapshot trained again here: keep the record
-        # only if it faced these very policies
-        from zacl.evaluation.exploit import run_frozen_digest
-
-        if rec.get("frozen_sha256") == run_frozen_digest(frozen_dir, team, policy):
-            os.unlink(marker)
-            return rec
-        log(f"{out}: the restored best response faced other frozen policies than "
-            f"{frozen_dir} holds (training is not bit-identical here); training it again")
-        shutil.rmtree(out)
-    if os.path.isdir(out) and not os.path.isfile(os.path.join(out, "checkpoint.npz")):
-        shutil.rmtree(out)  # killed before its first checkpoint: start again
-    if what:
-        log(what)
-    return exploit(frozen_dir, team, steps, out, policy=policy,
-                   overrides=[f"seed={seed}", *overrides], progress=progress, log=log,
-                   resume=True)
+    if not os.path.isfile(os.path.join(frozen_dir, CONFIG_FILE)):
+        return rec  # the snapshot is not here (results restored from an archive): as kept
+    saved = saved_config(out)
+    if rec is not None or saved is not None:
+        want = planned_br_config(frozen_dir, team, policy, overrides)
+        have = None if saved is None else TrainConfig.from_dict(saved)
+        if have != want:
+            why = "no record of its settings" if have is None else "other settings: " + \
+                ", ".join(f"{k}={getattr(have, k)!r} (now {getattr(want, k)!r})"
+                          for k in TrainConfig.__dataclass_fields__
+                          if getattr(have, k) != getattr(want, k))
+            old = os.path.join(os.path.dirname(out), "superseded-" + os.path.basename(out))
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(out, old)
+            log(f"{out}: trained with {why}; moved to {old}, training it again")
+            return None
+    if rec is None:
+        return None
+    marker = os.path.join(out, RESTORED_FILE)
+    if not os.path.isfile(marker) or not os.path.isfile(
+            os.path.join(frozen_dir, "checkpoint.npz")):
+        return rec
+    # restored from an archive next to a snapshot trained again here: keep the record only
+    # if it faced these very policies
+    if rec.get("frozen_sha256") == run_frozen_digest(frozen_dir, team, policy):
+        os.unlink(marker)
+        return rec
+    log(f"{out}: the restored best response faced other frozen policies than {frozen_dir} "
+        "holds (training is not bit-identical here); training it again")
+    shutil.rmtree(out)
+    return None
 
 
 def strongest(brs: list[dict]) -> dict:
@@ -76,7 +158,8 @@ def strongest(brs: list[dict]) -> dict:
     per = np.array([b["per_seed"] for b in brs])  # (BR seeds, training seeds)
     top, mean_br = per.max(axis=0), per.mean(axis=0)
     return {
-        "br_steps": int(brs[0]["br_steps"]), "br_seeds_done": len(brs),
+        "br_steps": max(int(b["br_steps"]) for b in brs),
+        "br_steps_min": min(int(b["br_steps"]) for b in brs), "br_seeds_done": len(brs),
         "frozen_policy": brs[0].get("frozen_policy", ""), "per_br_seed": per.tolist(),
         "max_br": top.tolist(), "mean_br": mean_br.tolist(),
         "max_mean": float(top.mean()), "max_ci": list(bootstrap_ci(top)),
@@ -96,5 +179,5 @@ def difference(a, b, names: tuple[str, str]) -> dict | None:
             "verdict": verdict(a, b, names)}
 
 
-__all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "RESTORED_FILE", "best_response", "br_seed",
-           "difference", "strongest"]
+__all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "DEFAULT_BR_MAX_MULT", "RESTORED_FILE",
+           "best_response", "br_seed", "difference", "saved_config", "settled", "strongest"]

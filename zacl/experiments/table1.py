@@ -42,7 +42,13 @@ import os
 import time
 
 from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, validate
-from zacl.experiments.responses import best_response, br_seed, difference, strongest
+from zacl.experiments.responses import (
+    DEFAULT_BR_MAX_MULT,
+    best_response,
+    br_seed,
+    difference,
+    strongest,
+)
 
 #: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), and
 #: whether to measure the frozen prey both ways (FSP, PFSP: also the policy they do not output)
@@ -136,12 +142,14 @@ def _preflight(out, chosen, env, team, steps, seeds, br_mult, br_seeds, override
     return plans
 
 
-def _best_responses(p, team, br_steps, br_seeds, progress, log):
+def _best_responses(p, team, br_steps, br_seeds, progress, log, max_steps=None):
     """Every best response of method plan ``p`` (per frozen policy, ``br_seeds`` of them),
-    trained or resumed; their results per policy."""
+    trained or resumed, trained on while improving up to ``max_steps``; their results per
+    policy."""
     return {policy: [best_response(
         p["run_dir"], team, br_steps, _br_dir(p["run_dir"], policy, r),
         br_seed(p["run"].cfg.seed, r), policy=policy, progress=progress, log=log,
+        max_steps=max_steps,
         what=f"{p['label']}: best response {r + 1}/{br_seeds} to the frozen {team} ({policy}) "
         f"for {br_steps:,} env steps") for r in range(br_seeds)] for policy in p["policies"]}
 
@@ -157,7 +165,7 @@ def _row(p, policy, brs, summary):
         "mean_br": s["mean_mean"], "br_seeds": s["br_seeds_done"],
         "still_improving": s["still_improving"],
         "samples": int(summary["env_steps"]), "payoff_samples": summary.get("payoff_steps", 0),
-        "br_samples": s["br_steps"],
+        "br_samples": s["br_steps"], "br_samples_min": s["br_steps_min"],
         "paper": p["paper"] if primary else None, "paper_std": p["paper_std"] if primary
         else None,
     }
@@ -166,12 +174,16 @@ def _row(p, policy, brs, summary):
 def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 3, br_mult: float = 2.0,
            br_seeds: int = 3, methods: list[str] | None = None,
            overrides: list[str] | None = None, env: str = "predator-prey", team: str = "prey",
-           progress: bool = True, log=print) -> dict:
+           progress: bool = True, log=print,
+           br_max_mult: float = DEFAULT_BR_MAX_MULT) -> dict:
     from zacl.train import train
 
     chosen = [m for m in METHODS if methods is None or m[0] in methods]
     if not chosen:
         raise ConfigError("--methods", f"none chosen (known: {', '.join(m[0] for m in METHODS)})")
+    if br_max_mult < br_mult:
+        raise ConfigError("--br-max-mult", f"must be >= --br-mult ({br_mult:g}), got "
+                          f"{br_max_mult:g}")
     plans = _preflight(out, chosen, env, team, steps, seeds, br_mult, br_seeds, overrides)
     from zacl.rundir import RunLock
 
@@ -190,14 +202,16 @@ def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 3, br_mult: float 
                 summary = train(p["run"], resume=p["state"] == "resume", progress=progress,
                                 evaluate=False, log=log)
             br_steps = int(round(br_mult * summary["env_steps"]))
+            max_steps = int(round(br_max_mult * summary["env_steps"]))
             for policy, brs in _best_responses(p, team, br_steps, br_seeds, progress,
-                                               log).items():
+                                               log, max_steps).items():
                 row = _row(p, policy, brs, summary)
                 row["wall_s"] = round(time.perf_counter() - t0, 1)
                 rows.append(row)
                 log(f"{row['method']}: strongest best-response return {row['mean']:.1f} "
                     f"[{row['ci'][0]:.1f}, {row['ci'][1]:.1f}]")
             result = {"env": env, "team": team, "steps": steps, "br_mult": br_mult,
+                      "br_max_mult": br_max_mult,
                       "br_seeds": br_seeds, "seeds": seeds,
                       "overrides": list(overrides or []), "rows": rows}
             _write(out, result)  # after every method, so partial results can be read
@@ -226,6 +240,17 @@ def _against_zacl(rows):
     return out
 
 
+def _trained_on(result: dict) -> str:
+    m = result.get("br_max_mult")
+    return "" if m is None or m <= result["br_mult"] else \
+        f", trained on while still improving, budget doubled each time, up to {m:g}x"
+
+
+def _br_samples(r: dict) -> str:
+    lo = r.get("br_samples_min", r["br_samples"])
+    return f"{r['br_samples']:,}" if lo == r["br_samples"] else f"{lo:,}-{r['br_samples']:,}"
+
+
 def _write(out: str, result: dict) -> None:
     rows = result["rows"]
     result["against_zacl"] = _against_zacl(rows)
@@ -244,7 +269,8 @@ def _write(out: str, result: dict) -> None:
         "",
         f"Return of the strongest of {result['br_seeds']} best responses (MAPPO predators, "
         f"from the default initial distribution, {result['br_mult']:g}x the method's own "
-        f"training samples) against the frozen {result['team']}, per training seed; mean over "
+        f"training samples{_trained_on(result)}) against the frozen {result['team']}, per "
+        f"training seed; mean over "
         f"{result['seeds']} seed(s) [95% bootstrap interval], 1000 evaluation episodes per seed "
         f"and best response; lower is better. Training: {result['steps']:,} env steps per "
         "seed (PSRO-3x: 3x). One sample = one joint step of one environment; PSRO's "
@@ -260,7 +286,7 @@ def _write(out: str, result: dict) -> None:
         prank = "-" if i not in paper_rank else f"{paper_rank[i]} (ours {ours_sub[i]})"
         lines.append(f"| {r['method']} | {r['frozen_policy']} | {r['mean']:.1f} "
                      f"[{r['ci'][0]:.1f}, {r['ci'][1]:.1f}] | {ours.get(i, '-')} | {paper} | "
-                     f"{prank} | {r['samples']:,} | {r['br_samples']:,} | "
+                     f"{prank} | {r['samples']:,} | {_br_samples(r)} | "
                      f"{r['still_improving']}/{r['br_seeds']} |")
     agree = [rows[i]["method"] for i in with_paper if paper_rank[i] == ours_sub[i]]
     lines += ["", f"Methods whose rank among the paper's six matches the paper's: "
