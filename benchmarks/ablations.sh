@@ -14,8 +14,9 @@
 # every round of best responses, so partial results can be read at any time).
 # A new machine loses RUNS_DIR: `python benchmarks/keep_results.py save` keeps the finished
 # best responses' records in results/ (commit it), and this script puts them back first.
-# Cost on the 2-core VM: per variant ~6M training steps and ~72M best-response steps, so
-# roughly 1 h per variant with both lanes running: 13 variants, about 7 h in all.
+# Cost on the 2-core VM: per variant ~6M training steps and 72M-144M best-response steps
+# (2x, trained on to 4x while still improving), so 1-2 h per variant with both lanes
+# running: 10 distinct variants, 5-10 h in all.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS=${1:-/work/runs}
@@ -23,6 +24,20 @@ ZACL=${ZACL:-$PWD/.venv/bin/zacl}
 ENV=${ENV_NAME:-predator-prey}
 mkdir -p "$RUNS"
 source benchmarks/lanes.sh
+# Every family holds the default ZACL as one variant (metric's variance, sampler's buffer,
+# rescore's latest, p_exp's p0_7): the same config, seeds and best responses, so it is
+# trained once, in abl-metric/variance, and the others link to it. Two lanes reaching it at
+# once never train it twice (compare.in_turn puts it off and waits for the other).
+share_default() {
+  local link="$RUNS/abl-$1/$2"
+  mkdir -p "$RUNS/abl-$1" "$RUNS/abl-metric/variance"
+  [ -L "$link" ] && return
+  [ -e "$link" ] && mv "$link" "$RUNS/abl-$1/unshared-$2"  # kept, not lost
+  ln -s ../abl-metric/variance "$link"
+}
+share_default sampler buffer
+share_default rescore latest
+share_default p_exp p0_7
 restore_results "$RUNS"
 lane() {
   local n=$1; shift

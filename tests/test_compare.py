@@ -202,6 +202,34 @@ def test_a_still_improving_best_response_trains_on_exactly_and_stale_settings_ar
     assert old == c  # nothing is lost
 
 
+def test_a_job_whose_directory_another_process_holds_waits_until_the_others_are_done(tmp_path):
+    """compare.in_turn: two comparisons sharing a method directory (the ablation families'
+    default variant) never train it twice at once and never fail on its lock."""
+    import threading
+
+    from zacl.rundir import RunLock
+    from zacl.train import RunDirError
+
+    a, b, c = (str(tmp_path / n) for n in "abc")
+    held = RunLock(a)
+    held.__enter__()  # "another process" trains in a
+    threading.Timer(0.3, held.__exit__, (None, None, None)).start()
+    done, logged, raced = [], [], []
+
+    def racy():  # its holder started between the check and the run, once
+        if not raced:
+            raced.append(1)
+            raise RunDirError(f"{c} is in use by another zacl run (PID 1); wait for it")
+        done.append("c")
+
+    cmp.in_turn([(a, lambda: done.append("a")), (b, lambda: done.append("b")), (c, racy)],
+                log=logged.append, poll_s=0.05)
+    assert done == ["b", "a", "c"]
+    assert any("in use by another process; waiting" in m for m in logged)
+    with pytest.raises(RunDirError, match="other trouble"):  # other errors are not swallowed
+        cmp.in_turn([(b, lambda: (_ for _ in ()).throw(RunDirError("other trouble")))])
+
+
 def test_the_frozen_policy_is_what_the_method_outputs():
     from zacl.evaluation.exploit import output_policy
 

@@ -29,6 +29,7 @@ interrupted ones continue from their checkpoints. A method is ``NAME`` (an algo)
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -175,6 +176,38 @@ def _train_to(cfg, seeds, steps, run_dir, progress, log, init_hook=None):
                  evaluate=False, log=log)
 
 
+def in_turn(jobs, log=print, poll_s: float = 20.0) -> None:
+    """Run ``jobs``, ``(directory, fn)`` pairs, in order; one whose directory another process
+    holds (a method directory two comparisons share, as the ablation families share the
+    default ZACL variant) is put off until the others are done, then waited for and run
+    (it then mostly reads what the other process finished)."""
+    from zacl.rundir import is_locked
+
+    later = [(d, fn) for d, fn in jobs if is_locked(d) or _run_unless_busy(fn)]
+    for d, fn in later:
+        while True:
+            if is_locked(d):
+                log(f"{d}: in use by another process; waiting for it")
+                while is_locked(d):
+                    time.sleep(poll_s)
+            if not _run_unless_busy(fn):
+                break
+
+
+def _run_unless_busy(fn) -> bool:
+    """Run ``fn``; True (instead of an error) when it found its directory held by another
+    process (the holder started between the check and the run)."""
+    from zacl.train import RunDirError
+
+    try:
+        fn()
+    except RunDirError as e:
+        if "in use by another zacl run" not in str(e):
+            raise
+        return True
+    return False
+
+
 def _finished(out: str, name: str, steps: int, br_seeds: int, br_mult: float,
               br_max_mult: float) -> bool:
     """Whether every best response to ``name``'s snapshot at ``steps`` is finished: its
@@ -263,33 +296,40 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
                 json.dump(spec, f, indent=2)
         t0 = time.perf_counter()
         # 1. Training, with a snapshot at every point.
-        for m in plan:
-            run_dir = os.path.join(out, m["name"], "train")
+        def train_method(m):
+            mdir = os.path.join(out, m["name"])
             if all(_finished(out, m["name"], p, br_seeds, br_mult, br_max_mult)
                    for p in m["points"]):
-                continue  # e.g. restored from an archive: no snapshot is needed any more
-            for p in m["points"]:
-                snap = os.path.join(out, m["name"], f"at-{p}")
-                if os.path.isfile(os.path.join(snap, "checkpoint.npz")):
-                    continue
-                log(f"{m['name']}: training to {p:,} env steps x {seeds} seed(s)")
-                hook = None if start is None else start_from(start, m["cfg"], seeds)
-                _train_to(m["cfg"], seeds, p, run_dir, progress, log, hook)
-                _snapshot(run_dir, snap, p)
+                return  # e.g. restored from an archive: no snapshot is needed any more
+            with RunLock(mdir):  # (its directory may be shared with another comparison)
+                for p in m["points"]:
+                    snap = os.path.join(mdir, f"at-{p}")
+                    if os.path.isfile(os.path.join(snap, "checkpoint.npz")):
+                        continue
+                    log(f"{m['name']}: training to {p:,} env steps x {seeds} seed(s)")
+                    hook = None if start is None else start_from(start, m["cfg"], seeds)
+                    _train_to(m["cfg"], seeds, p, os.path.join(mdir, "train"), progress, log,
+                              hook)
+                    _snapshot(os.path.join(mdir, "train"), snap, p)
+
+        in_turn([(os.path.join(out, m["name"]), lambda m=m: train_method(m)) for m in plan],
+                log)
         # 2. Best responses: the last point first (the headline figure), then along training.
+        def respond(m, p, r):
+            snap = os.path.join(out, m["name"], f"at-{p}")
+            br_steps = int(round(br_mult * p))
+            best_response(snap, team, br_steps, os.path.join(snap, f"br-{r}"),
+                          br_seed(m["cfg"].seed, r), overrides=br_overrides, progress=progress,
+                          log=log, max_steps=int(round(br_max_mult * p)),
+                          what=f"{m['name']} at {p:,}: best response {r + 1}/{br_seeds} for "
+                          f"{br_steps:,} env steps")
+
         order = [len(plan[0]["points"]) - 1] + list(range(len(plan[0]["points"]) - 1))
         for r in range(br_seeds):
-            for k in order:
-                for m in plan:
-                    p = m["points"][k]
-                    snap = os.path.join(out, m["name"], f"at-{p}")
-                    br_steps = int(round(br_mult * p))
-                    best_response(snap, team, br_steps, os.path.join(snap, f"br-{r}"),
-                                  br_seed(m["cfg"].seed, r), overrides=br_overrides,
-                                  progress=progress, log=log,
-                                  max_steps=int(round(br_max_mult * p)),
-                                  what=f"{m['name']} at {p:,}: best response {r + 1}/"
-                                  f"{br_seeds} for {br_steps:,} env steps")
+            jobs = [(os.path.join(out, m["name"], f"at-{m['points'][k]}", f"br-{r}"),
+                     functools.partial(respond, m, m["points"][k], r))
+                    for k in order for m in plan]
+            in_turn(jobs, log)
             result = collect(out)  # a report after every round of best responses
             if after_round is not None:
                 after_round()
