@@ -2,6 +2,7 @@
 
     python benchmarks/br_tuning.py run --lane 1|2 [--runs /work/runs]   # train (resumable)
     python benchmarks/br_tuning.py report [--runs /work/runs]           # table + figure
+    python benchmarks/br_tuning.py protocols [--runs /work/runs]        # old vs new, ablations
 
 Every exploitability figure in zacl is the return of a best response (MAPPO, the run's
 network, no curriculum) trained against a frozen team. If the response is too weak the
@@ -102,9 +103,41 @@ def report(runs: str) -> None:
         print(f"\nfigure: {out}")
 
 
+def protocols(runs: str) -> None:
+    """Old against new settings wherever a comparison has both: every best response that was
+    moved aside (``superseded-br-R``, trained with the old settings) beside its replacement
+    (``br-R``), compared by their training return at the old one's last step (the new one's
+    curve read at that step; it may have trained on further)."""
+    import glob
+
+    rows = []
+    for old in sorted(glob.glob(os.path.join(runs, "abl-*", "*", "at-*", "superseded-br-*",
+                                             "metrics.jsonl"))):
+        new = old.replace("superseded-br-", "br-")
+        if not os.path.isfile(new) or os.path.islink(os.path.dirname(os.path.dirname(
+                os.path.dirname(old)))):
+            continue
+        a, b = (np.array([(r["env_steps"], r["predator_return"]) for r in map(
+            json.loads, open(p)) if r]) for p in (old, new))
+        end = a[-1, 0]
+        if b[-1, 0] < end:
+            continue  # the new one has not got that far yet
+        at = b[np.searchsorted(b[:, 0], end), 1]
+        rows.append((os.path.relpath(os.path.dirname(old), runs), end, a[-1, 1], at))
+    print("\nOld (lr 5e-4, 2 minibatches) against new (lr 1e-3, 16 minibatches) settings, "
+          "training return at the old one's budget:\n")
+    print("| best response | steps | old | new | new / old |\n|---|---|---|---|---|")
+    for name, end, x, y in rows:
+        print(f"| {name} | {end / 1e6:.2f}M | {x:.1f} | {y:.1f} | {y / x:.2f} |")
+    if rows:
+        r = np.array([y / x for *_, x, y in rows])
+        print(f"\n{len(rows)} pairs: new / old {r.mean():.2f} on average (min {r.min():.2f}, "
+              f"max {r.max():.2f})")
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("what", choices=["run", "report"])
+    p.add_argument("what", choices=["run", "report", "protocols"])
     p.add_argument("--lane", type=int, choices=[1, 2])
     p.add_argument("--runs", default="/work/runs")
     p.add_argument("--steps", type=float, default=STEPS)
@@ -113,6 +146,8 @@ def main(argv: list[str]) -> int:
         if a.lane is None:
             p.error("run needs --lane 1 or 2")
         run(a.runs, a.lane, int(a.steps))
+    elif a.what == "protocols":
+        protocols(a.runs)
     else:
         report(a.runs)
     return 0
