@@ -26,6 +26,7 @@ the snapshot trained again here has the very frozen policies its best response f
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -48,14 +49,22 @@ def kept_files(comparison: str) -> list[str]:
                        if d.startswith("at-") and d[3:].isdigit())
         for _, d in snaps:
             for br in sorted(os.listdir(os.path.join(mdir, d))):
-                if br.startswith("br-") and os.path.isfile(os.path.join(mdir, d, br,
-                                                                        EXPLOIT_FILE)):
+                path = os.path.join(mdir, d, br, EXPLOIT_FILE)
+                if br.startswith("br-") and os.path.isfile(path) and _with_settings(path):
                     out.append(os.path.join(method, d, br, EXPLOIT_FILE))
         with_curve = [d for _, d in snaps if os.path.isfile(os.path.join(mdir, d,
                                                                          "metrics.jsonl"))]
         if with_curve:
             out.append(os.path.join(method, with_curve[-1], "metrics.jsonl"))
     return out
+
+
+def _with_settings(path: str) -> bool:
+    """Whether a record says what it was trained with (made since 2026-12-17); older ones
+    used superseded best-response settings and are not kept (``zacl compare`` moves them
+    aside when it next runs)."""
+    with open(path) as f:
+        return "config" in json.load(f)
 
 
 def comparisons(root: str) -> list[str]:

@@ -202,6 +202,34 @@ def test_a_still_improving_best_response_trains_on_exactly_and_stale_settings_ar
     assert old == c  # nothing is lost
 
 
+def test_a_best_response_made_with_other_settings_is_moved_aside_not_lost(tmp_path):
+    import dataclasses
+
+    from zacl.evaluation.exploit import planned_br_config
+    from zacl.experiments.responses import supersede_stale
+
+    frozen = _tiny_frozen_run(tmp_path / "run")
+    over = ["seed=7", "epochs=1"]
+    want = planned_br_config(frozen, "prey", "auto", over)
+    snap = tmp_path / "snap"
+    cases = {"br-0": {"per_seed": [1.0]},  # made before records kept their settings
+             "br-1": {"per_seed": [2.0], "config": dataclasses.asdict(want)},  # current
+             "br-2": {"per_seed": [3.0], "config": dataclasses.asdict(
+                 dataclasses.replace(want, lr=want.lr / 2))}}  # other settings
+    for name, rec in cases.items():
+        (snap / name).mkdir(parents=True)
+        (snap / name / "exploit.json").write_text(json.dumps(rec))
+    (snap / "br-3").mkdir()  # nothing trained there yet
+    logged = []
+    moved = {n: supersede_stale(frozen, "prey", str(snap / n), "auto", over, logged.append)
+             for n in ("br-0", "br-1", "br-2", "br-3")}
+    assert moved == {"br-0": True, "br-1": False, "br-2": True, "br-3": False}
+    assert "no record of its settings" in logged[0] and "other settings: lr=" in logged[1]
+    assert sorted(os.listdir(snap)) == ["br-1", "br-3", "superseded-br-0", "superseded-br-2"]
+    kept = json.loads((snap / "superseded-br-2" / "exploit.json").read_text())
+    assert kept == json.loads(json.dumps(cases["br-2"]))  # nothing is lost
+
+
 def test_a_job_whose_directory_another_process_holds_waits_until_the_others_are_done(tmp_path):
     """compare.in_turn: two comparisons sharing a method directory (the ablation families'
     default variant) never train it twice at once and never fail on its lock."""

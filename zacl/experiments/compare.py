@@ -44,6 +44,7 @@ from zacl.experiments.responses import (
     difference,
     settled,
     strongest,
+    supersede_stale,
 )
 
 COMPARE_FILE = "compare.json"
@@ -295,6 +296,20 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
             with open(spec_path, "w") as f:
                 json.dump(spec, f, indent=2)
         t0 = time.perf_counter()
+        # 0. Best responses trained with other settings than now are moved aside first, so
+        # that no report (written after every round) mixes them with the current ones.
+        from zacl.rundir import is_locked
+
+        for m in plan:
+            for p in m["points"]:
+                snap = os.path.join(out, m["name"], f"at-{p}")
+                for r in range(br_seeds):
+                    br = os.path.join(snap, f"br-{r}")
+                    if os.path.isdir(br) and not is_locked(br) and os.path.isfile(
+                            os.path.join(snap, "config.json")):
+                        supersede_stale(snap, team, br, "auto",
+                                        [f"seed={br_seed(m['cfg'].seed, r)}", *br_overrides],
+                                        log)
         # 1. Training, with a snapshot at every point.
         def train_method(m):
             mdir = os.path.join(out, m["name"])

@@ -102,12 +102,37 @@ def saved_config(out: str) -> dict | None:
     return None
 
 
+def supersede_stale(frozen_dir: str, team: str, out: str, policy: str = "auto",
+                    overrides=(), log=print) -> bool:
+    """Move the best response in ``out`` (finished or not) to ``superseded-br-*`` beside it
+    when it was trained with other settings than :func:`zacl.evaluation.exploit.exploit`
+    would use against ``frozen_dir`` now (``overrides`` as :func:`best_response` passes
+    them, the seed included), or says nothing of its settings; True when it did."""
+    from zacl.config import TrainConfig
+    from zacl.evaluation.exploit import EXPLOIT_FILE, planned_br_config
+
+    saved = saved_config(out)
+    if saved is None and not os.path.isfile(os.path.join(out, EXPLOIT_FILE)):
+        return False  # nothing trained there yet
+    want = planned_br_config(frozen_dir, team, policy, list(overrides))
+    have = None if saved is None else TrainConfig.from_dict(saved)
+    if have == want:
+        return False
+    why = "no record of its settings" if have is None else "other settings: " + ", ".join(
+        f"{k}={getattr(have, k)!r} (now {getattr(want, k)!r})"
+        for k in TrainConfig.__dataclass_fields__ if getattr(have, k) != getattr(want, k))
+    old = os.path.join(os.path.dirname(out), "superseded-" + os.path.basename(out))
+    shutil.rmtree(old, ignore_errors=True)
+    os.replace(out, old)
+    log(f"{out}: trained with {why}; moved to {old}, training it again")
+    return True
+
+
 def _kept(frozen_dir: str, team: str, out: str, policy: str, overrides: list[str],
           log) -> dict | None:
     """The finished record in ``out`` if it still counts (see :func:`best_response`), else
     None, with ``out`` cleared or moved aside as needed."""
-    from zacl.config import TrainConfig
-    from zacl.evaluation.exploit import EXPLOIT_FILE, planned_br_config, run_frozen_digest
+    from zacl.evaluation.exploit import EXPLOIT_FILE, run_frozen_digest
     from zacl.train import CONFIG_FILE
 
     path = os.path.join(out, EXPLOIT_FILE)
@@ -119,21 +144,7 @@ def _kept(frozen_dir: str, team: str, out: str, policy: str, overrides: list[str
             rec = json.load(f)
     if not os.path.isfile(os.path.join(frozen_dir, CONFIG_FILE)):
         return rec  # the snapshot is not here (results restored from an archive): as kept
-    saved = saved_config(out)
-    if rec is not None or saved is not None:
-        want = planned_br_config(frozen_dir, team, policy, overrides)
-        have = None if saved is None else TrainConfig.from_dict(saved)
-        if have != want:
-            why = "no record of its settings" if have is None else "other settings: " + \
-                ", ".join(f"{k}={getattr(have, k)!r} (now {getattr(want, k)!r})"
-                          for k in TrainConfig.__dataclass_fields__
-                          if getattr(have, k) != getattr(want, k))
-            old = os.path.join(os.path.dirname(out), "superseded-" + os.path.basename(out))
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(out, old)
-            log(f"{out}: trained with {why}; moved to {old}, training it again")
-            return None
-    if rec is None:
+    if supersede_stale(frozen_dir, team, out, policy, overrides, log) or rec is None:
         return None
     marker = os.path.join(out, RESTORED_FILE)
     if not os.path.isfile(marker) or not os.path.isfile(
@@ -180,4 +191,5 @@ def difference(a, b, names: tuple[str, str]) -> dict | None:
 
 
 __all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "DEFAULT_BR_MAX_MULT", "RESTORED_FILE",
-           "best_response", "br_seed", "difference", "saved_config", "settled", "strongest"]
+           "best_response", "br_seed", "difference", "saved_config", "settled", "strongest",
+           "supersede_stale"]
