@@ -112,13 +112,17 @@ def protocols(runs: str) -> None:
 
     rows = []
     for old in sorted(glob.glob(os.path.join(runs, "abl-*", "*", "at-*", "superseded-br-*",
-                                             "metrics.jsonl"))):
-        new = old.replace("superseded-br-", "br-")
+                                             "exploit.json"))):
+        new = os.path.join(os.path.dirname(os.path.dirname(old)), os.path.basename(
+            os.path.dirname(old))[len("superseded-"):], "metrics.jsonl")
         if not os.path.isfile(new) or os.path.islink(os.path.dirname(os.path.dirname(
                 os.path.dirname(old)))):
             continue
-        a, b = (np.array([(r["env_steps"], r["predator_return"]) for r in map(
-            json.loads, open(p)) if r]) for p in (old, new))
+        with open(old) as f:
+            a = np.array(json.load(f)["curve"])
+        with open(new) as f:
+            b = np.array([(r["env_steps"], r["predator_return"]) for r in map(json.loads, f)
+                          if r])
         end = a[-1, 0]
         if b[-1, 0] < end:
             continue  # the new one has not got that far yet

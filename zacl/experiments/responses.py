@@ -121,9 +121,19 @@ def supersede_stale(frozen_dir: str, team: str, out: str, policy: str = "auto",
     why = "no record of its settings" if have is None else "other settings: " + ", ".join(
         f"{k}={getattr(have, k)!r} (now {getattr(want, k)!r})"
         for k in TrainConfig.__dataclass_fields__ if getattr(have, k) != getattr(want, k))
+    from zacl.rundir import RunLock
+    from zacl.train import RunDirError
+
     old = os.path.join(os.path.dirname(out), "superseded-" + os.path.basename(out))
-    shutil.rmtree(old, ignore_errors=True)
-    os.replace(out, old)
+    try:
+        with RunLock(out):  # two comparisons sharing a directory may both get here
+            if saved_config(out) != saved or (saved is None and not os.path.isfile(
+                    os.path.join(out, EXPLOIT_FILE))):
+                return True  # the other one moved it meanwhile
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(out, old)
+    except RunDirError:
+        return False  # another process holds it: that one decides
     log(f"{out}: trained with {why}; moved to {old}, training it again")
     return True
 
