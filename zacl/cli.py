@@ -271,7 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Freeze TEAM of a trained run (what the method outputs: its latest "
         "policy, or for PSRO its Nash meta-strategy and for FSP its pool's uniform mixture), "
         "train a fresh best response for the other team with MAPPO "
-        "and no curriculum from the default initial distribution, evaluate it on >= 1000 "
+        "and no curriculum from the default initial distribution (with the env's best-"
+        "response settings, e.g. predator-prey's 16 minibatches at lr 1e-3; --set changes "
+        "them), evaluate it on >= 1000 "
         "episodes per seed and write DIR/exploit.json (br_return_mean, br_return_std over "
         "seeds, still_improving, the learning curve). DIR is also a normal run directory.",
         epilog="example:\n  zacl exploit runs/zacl --team prey --steps 2e6 --out runs/zacl/exploit",
