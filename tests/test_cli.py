@@ -133,6 +133,7 @@ def tiny_run(tmp_path_factory):
     (["--team", "wolf"], "--team"),
     (["--team", "column", "--policy", "mixture"], "--policy"),
     (["--team", "column", "--episodes", "10"], "--episodes"),
+    (["--team", "column", "--steps", "2e4", "--max-steps", "1e4"], "--max-steps"),
 ])
 def test_exploit_bad_input(tiny_run, extra, option, capsys, tmp_path):
     out = tmp_path / "ex"
@@ -173,6 +174,24 @@ def test_exploit_and_plot_of_a_real_run(tiny_run, capsys, tmp_path):
     png = tmp_path / "p.png"
     code, _, _ = run_cli(["plot", str(tiny_run), str(out), "--out", str(png)], capsys)
     assert code == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_exploit_trains_a_still_improving_best_response_on_to_max_steps(tiny_run, capsys,
+                                                                         monkeypatch, tmp_path):
+    import json
+
+    from zacl.evaluation import exploit
+
+    monkeypatch.setattr(exploit, "still_improving", lambda curve: True)
+    out = tmp_path / "ex"
+    code, stdout, err = run_cli(["exploit", str(tiny_run), "--team", "column", "--steps",
+                                 "2000", "--max-steps", "7000", "--out", str(out),
+                                 "--no-progress"], capsys)
+    assert code == 0, err
+    assert "still improving after 2,000 steps; training on to 4,000" in stdout
+    assert "training on to 7,000" in stdout  # the last doubling stops at --max-steps
+    res = json.loads((out / "exploit.json").read_text())
+    assert res["br_steps"] >= 7000 and res["still_improving"]
 
 
 # ---- what a new user trips over: real subprocesses where the printed output matters ------

@@ -287,6 +287,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what to freeze: latest policy, or the run's mixture (PSRO "
                    "meta-strategy; FSP/PFSP pool uniform); auto = the method's output: mixture for "
                    "psro and fsp, latest otherwise")
+    e.add_argument("--max-steps", type=_steps, default=None, metavar="N",
+                   help="if the best response is still improving at the end of --steps, "
+                   "train it on from its checkpoint, its budget doubled each time, until it "
+                   "stops improving or reaches N steps (default: never)")
     e.add_argument("--episodes", type=_positive_int, default=1000,
                    help="evaluation episodes per seed (>= 1000, default 1000)")
     e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -557,10 +561,18 @@ def _exploit(args) -> int:
     from zacl.train import NonFiniteError, RunDirError
 
     prog = "zacl exploit"
+    if args.max_steps is not None and args.max_steps < args.steps:
+        return _fail(prog, f"--max-steps: must be >= --steps ({args.steps:,}), got "
+                     f"{args.max_steps:,}")
     try:
-        result = exploit(args.run_dir, args.team, args.steps, args.out, policy=args.policy,
-                         episodes=args.episodes, overrides=args.set,
-                         progress=not args.no_progress)
+        kw = dict(policy=args.policy, episodes=args.episodes, overrides=args.set,
+                  progress=not args.no_progress)
+        result = exploit(args.run_dir, args.team, args.steps, args.out, **kw)
+        while result["still_improving"] and result["br_steps"] < (args.max_steps or 0):
+            budget = min(args.max_steps, 2 * result["br_steps"])
+            print(f"still improving after {result['br_steps']:,} steps; training on to "
+                  f"{budget:,}")
+            result = exploit(args.run_dir, args.team, budget, args.out, resume=True, **kw)
     except (ConfigError, RunDirError) as e:
         return _fail(prog, str(e).replace("--resume: ", "RUN_DIR: "))
     except NonFiniteError as e:
