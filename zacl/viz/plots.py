@@ -486,7 +486,9 @@ def plot_compare(result: dict, out_png: str) -> str:
     if done and done != [spec["br_seeds"]]:
         lo, hi = done[0], done[-1]
         of = f"{lo if lo == hi else f'{lo}-{hi}'} of {of} so far"
-    ax.set_title(f"{spec['env']}: exploitability (strongest of {of} at {spec['br_mult']:g}x "
+    mult, top = spec["br_mult"], spec.get("br_max_mult") or spec["br_mult"]
+    budget = f"{mult:g}x" if top <= mult else f"{mult:g}x-{top:g}x"  # trained on if improving
+    ax.set_title(f"{spec['env']}: exploitability (strongest of {of} at {budget} "
                  f"budget;\n{spec['seeds']} seeds, 95% bootstrap band)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
