@@ -254,6 +254,7 @@ def test_a_job_whose_directory_another_process_holds_waits_until_the_others_are_
                 log=logged.append, poll_s=0.05)
     assert done == ["b", "a", "c"]
     assert any("in use by another process; waiting" in m for m in logged)
+    assert logged[0] == f"put off, in use by another process: {a}, {c}"
     with pytest.raises(RunDirError, match="other trouble"):  # other errors are not swallowed
         cmp.in_turn([(b, lambda: (_ for _ in ()).throw(RunDirError("other trouble")))])
 

@@ -660,8 +660,6 @@ def _bad_comparison_args(args) -> str | None:
         return f"ENV: unknown environment {args.env!r} (choose from {', '.join(registered())})"
     if not args.br_mult > 0:
         return f"--br-mult: must be > 0, got {args.br_mult}"
-    if not args.br_max_mult >= args.br_mult:
-        return f"--br-max-mult: must be >= --br-mult ({args.br_mult:g}), got {args.br_max_mult:g}"
     return None
 
 

@@ -45,6 +45,7 @@ from zacl.experiments.responses import (
     settled,
     strongest,
     supersede_stale,
+    trained_on_text,
 )
 
 COMPARE_FILE = "compare.json"
@@ -185,6 +186,8 @@ def in_turn(jobs, log=print, poll_s: float = 20.0) -> None:
     from zacl.rundir import is_locked
 
     later = [(d, fn) for d, fn in jobs if is_locked(d) or _run_unless_busy(fn)]
+    if later:
+        log(f"put off, in use by another process: {', '.join(d for d, _ in later)}")
     for d, fn in later:
         while True:
             if is_locked(d):
@@ -432,12 +435,6 @@ def br_steps_text(r: dict) -> str:
     return f"{hi / 1e6:.2f}M" if lo == hi else f"{lo / 1e6:.2f}M-{hi / 1e6:.2f}M"
 
 
-def _trained_on(spec: dict) -> str:
-    m = spec.get("br_max_mult")
-    return "" if m is None or m <= spec["br_mult"] else \
-        f", trained on while still improving, budget doubled each time, up to {m:g}x"
-
-
 def _write_md(out, result):
     spec = result["spec"]
     lines = [f"# Exploitability of the {spec['team']} along training ({spec['env']})", "",
@@ -445,7 +442,7 @@ def _write_md(out, result):
              f"{spec['steps']:,} env steps per seed, snapshots at {spec['points']} points. "
              f"Against every snapshot {spec['br_seeds']} best responses (MAPPO, no curriculum, "
              f"from the default start distribution, {spec['br_mult']:g}x the snapshot's "
-             f"training steps{_trained_on(spec)}), each evaluated on 1000 episodes per "
+             f"training steps{trained_on_text(spec)}), each evaluated on 1000 episodes per "
              "training seed. 'strongest "
              "BR' takes per training seed the best of its best responses; lower is better. "
              "Intervals: 95% bootstrap over training seeds. One sample = one joint step of "

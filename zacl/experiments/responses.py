@@ -79,6 +79,14 @@ def best_response(frozen_dir: str, team: str, steps: int, out: str, seed: int,
                       progress=progress, log=log, resume=True)
 
 
+def trained_on_text(spec: dict) -> str:
+    """The reports' words for training on (``spec``: a comparison's or table's options with
+    ``br_mult`` and ``br_max_mult``), or "" when it is off."""
+    m = spec.get("br_max_mult")
+    return "" if m is None or m <= spec["br_mult"] else \
+        f", trained on while still improving, budget doubled each time, up to {m:g}x"
+
+
 def settled(rec: dict, steps: int, max_steps: int | None = None) -> bool:
     """Whether a finished record needs no more training: it has ``steps`` and either stopped
     improving or reached ``max_steps``."""
@@ -202,4 +210,4 @@ def difference(a, b, names: tuple[str, str]) -> dict | None:
 
 __all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "DEFAULT_BR_MAX_MULT", "RESTORED_FILE",
            "best_response", "br_seed", "difference", "saved_config", "settled", "strongest",
-           "supersede_stale"]
+           "supersede_stale", "trained_on_text"]

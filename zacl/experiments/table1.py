@@ -48,6 +48,7 @@ from zacl.experiments.responses import (
     br_seed,
     difference,
     strongest,
+    trained_on_text,
 )
 
 #: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), and
@@ -240,12 +241,6 @@ def _against_zacl(rows):
     return out
 
 
-def _trained_on(result: dict) -> str:
-    m = result.get("br_max_mult")
-    return "" if m is None or m <= result["br_mult"] else \
-        f", trained on while still improving, budget doubled each time, up to {m:g}x"
-
-
 def _br_samples(r: dict) -> str:
     lo = r.get("br_samples_min", r["br_samples"])
     return f"{r['br_samples']:,}" if lo == r["br_samples"] else f"{lo:,}-{r['br_samples']:,}"
@@ -269,7 +264,7 @@ def _write(out: str, result: dict) -> None:
         "",
         f"Return of the strongest of {result['br_seeds']} best responses (MAPPO predators, "
         f"from the default initial distribution, {result['br_mult']:g}x the method's own "
-        f"training samples{_trained_on(result)}) against the frozen {result['team']}, per "
+        f"training samples{trained_on_text(result)}) against the frozen {result['team']}, per "
         f"training seed; mean over "
         f"{result['seeds']} seed(s) [95% bootstrap interval], 1000 evaluation episodes per seed "
         f"and best response; lower is better. Training: {result['steps']:,} env steps per "
