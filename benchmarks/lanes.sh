@@ -10,7 +10,8 @@ start_lane() {
     return
   fi
   # the lane's name is in its command line, so a second call finds it running
-  nohup bash -c "$cmds" "$name-lane-$n" >> "$log" 2>&1 &
+  # one device per lane (ZACL_DEVICES=1): the lanes already share the cores between them
+  ZACL_DEVICES=${ZACL_DEVICES:-1} nohup bash -c "$cmds" "$name-lane-$n" >> "$log" 2>&1 &
   echo "lane $n: started (log $log)"
 }
 

@@ -41,8 +41,9 @@ IPPO_CONFIG = {  # ippo_ff_mpe.yaml's keys, at the matched settings
 ZACL_WAYS = {  # label: (algo, --set overrides)
     "zacl MAPPO": ("mappo", {}),
     "zacl ZACL": ("zacl", {}),
+    "zacl MAPPO, envs over 2 devices": ("mappo", {"devices": 2, "shard": "envs"}),
     "zacl ZACL, envs over 2 devices": ("zacl", {"devices": 2, "shard": "envs"}),
-}
+}  # "envs over 2 devices" is what plain `zacl train` does with one seed on 2 cores
 
 
 def _best(fn, state, repeats: int):
@@ -173,6 +174,8 @@ def main() -> None:
                ("zacl ZACL (envs over 2 devices) >= 1.5x", med["zacl ZACL, envs over 2 devices"]
                 / base, 1.5),
                ("zacl MAPPO >= 2x JaxMARL IPPO", med["zacl MAPPO"] / base, 2.0),
+               ("zacl MAPPO (envs over 2 devices) >= 2x", med["zacl MAPPO, envs over 2 devices"]
+                / base, 2.0),
                ("zacl ZACL / MAPPO >= 0.6", med["zacl ZACL"] / med["zacl MAPPO"], 0.6)]
     for name, x, goal in targets:
         print(f"  target {name}: x{x:.2f}, {'met' if x >= goal else 'not met'}")

@@ -1,5 +1,9 @@
 """Test-wide settings: a persistent XLA compilation cache shared by the tests and the
-subprocesses they start, so identical training programs compile once per session."""
+subprocesses they start, so identical training programs compile once per session; and one
+device for the ``zacl train`` processes they start (``ZACL_DEVICES=1``): the tests run side
+by side on every core already, and what they check was written for one device. The
+default split over every core has its own tests (tests/test_data_parallel.py), which set
+``ZACL_DEVICES`` themselves."""
 
 import os
 import tempfile
@@ -10,6 +14,7 @@ CACHE = os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"zacl-test-xla-{os.getuid()}")
 )
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+os.environ.setdefault("ZACL_DEVICES", "1")
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 

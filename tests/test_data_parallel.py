@@ -273,3 +273,98 @@ def test_shard_envs_with_recurrent_rnad_and_hide_and_seek():
         assert got["diff"] < 1e-5, (name, got)
         assert got["same"] and got["n"] > 10, (name, got)
         assert got["done"] == 2 and got["finite"], (name, got)
+
+
+# ---- the default split of `zacl train` over every core ----------------------------------
+
+def test_auto_devices_splits_seeds_then_envs_then_stays_on_one():
+    from zacl.train import auto_devices
+
+    zacl = TrainConfig(algo="zacl", num_envs=100)
+    cfg, why = auto_devices(zacl, seeds=2, available=2)  # whole seeds per device
+    assert (cfg.devices, cfg.shard) == (2, "seeds") and "1 seed(s) each" in why
+    cfg, why = auto_devices(zacl, seeds=3, available=2)  # 3 seeds do not split: the envs do
+    assert (cfg.devices, cfg.shard) == (2, "envs") and "100 envs" in why
+    cfg, _ = auto_devices(zacl, seeds=1, available=8)  # the most devices that divide 100
+    assert (cfg.devices, cfg.shard) == (5, "envs")
+    cfg, _ = auto_devices(zacl, seeds=4, available=8)
+    assert (cfg.devices, cfg.shard) == (4, "seeds")
+    for algo in ("fsp", "pfsp", "psro"):  # pool schemes: only whole seeds
+        assert auto_devices(TrainConfig(algo=algo), seeds=1, available=2) == (
+            TrainConfig(algo=algo), None)
+        assert auto_devices(TrainConfig(algo=algo), seeds=2, available=2)[0].shard == "seeds"
+    assert auto_devices(TrainConfig(algo="rnad", num_envs=100), 1, 2)[0].shard == "envs"
+    assert auto_devices(zacl, seeds=1, available=1) == (zacl, None)  # one device
+    assert auto_devices(TrainConfig(num_envs=7), seeds=1, available=2)[1] is None  # prime
+    set_by_user = TrainConfig(devices=2, shard="envs")
+    assert auto_devices(set_by_user, seeds=2, available=4) == (set_by_user, None)
+
+
+def _cli(args, devices, tmp_path, timeout=900):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["ZACL_DEVICES"] = devices
+    return subprocess.run([sys.executable, "-m", "zacl.cli", *args], env=env,
+                          capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
+
+
+def test_zacl_train_spreads_one_seed_over_the_cores_by_default_and_resumes_on_them(tmp_path):
+    """What a user on a 2-core machine gets from plain ``zacl train`` (ZACL_DEVICES=2
+    stands for the core count, so the test does not depend on the machine): the cores
+    exposed as host devices without XLA_FLAGS, one seed's envs split over them, a line
+    that says so, and a resume (here with ZACL_DEVICES=1) that runs on the devices the
+    run was made with."""
+    out = tmp_path / "run"
+    sets = [a for kv in FAST for a in ("--set", kv)]
+    r = _cli(["train", "predator-prey", "--steps", str(8 * 16 * 3), "--out", str(out),
+              "--no-progress", "--no-eval", *sets], "2", tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "zacl train: 2 devices, each seed's 8 envs split over them" in r.stdout
+    cfg = json.loads((out / "config.json").read_text())["config"]
+    assert (cfg["devices"], cfg["shard"]) == (2, "envs")
+    r = _cli(["train", "--resume", str(out), "--steps", str(8 * 16 * 6), "--no-progress",
+              "--no-eval"], "1", tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((out / "summary.json").read_text())["iterations"] == 6
+
+
+def test_zacl_devices_must_be_a_count_or_auto(tmp_path):
+    r = _cli(["train", "rps", "--steps", "100", "--out", str(tmp_path / "x")], "two", tmp_path,
+             timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "zacl train: error: ZACL_DEVICES: must be a whole number >= 1 or auto, got 'two'"]
+    assert not (tmp_path / "x").exists()
+
+
+PSRO = textwrap.dedent("""
+    import json, sys
+    import jax, numpy as np
+    from zacl.config import TrainConfig
+    from zacl.train import Run, train, load_state, load_run
+    assert len(jax.devices()) == 2, jax.devices()
+    out = sys.argv[1]
+    for d in (1, 2):
+        cfg = TrainConfig(env="biased-rps", algo="psro", num_envs=20, groups=2,
+                          psro_population=2, psro_eval_episodes=20, hidden=(16,),
+                          epochs=1, minibatches=1, iters_per_call=2, devices=d)
+        train(Run(cfg, 2, 20 * 50 * 4 + 2 * 4 * 20 * 50, f"{out}/{d}"), progress=False,
+              evaluate=False, log=lambda *a: None)
+    (a, _), (b, _) = (load_state(load_run(f"{out}/{d}")) for d in (1, 2))
+    f = lambda x: np.asarray(x, dtype=np.float64)
+    print(json.dumps({"max_diff": max(float(np.max(np.abs(f(x) - f(y)), initial=0.0))
+                                      for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b))),
+                      "generations": int(np.asarray(a.extra_steps).min() > 0)}))
+""")
+
+
+def test_psro_with_seeds_over_two_devices_matches_one_device(tmp_path):
+    """PSRO's generation end (payoff matrix, meta-game solve) runs on the host between
+    compiled calls; its state used to come back unsharded, so the next call refused it
+    (``--set devices=2`` with PSRO crashed at the first generation)."""
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    r = subprocess.run([sys.executable, "-c", PSRO, str(tmp_path)], env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["generations"] and res["max_diff"] < 1e-5, res

@@ -236,7 +236,11 @@ def build_parser() -> argparse.ArgumentParser:
         "progress bar, writes DIR/config.json, DIR/metrics.jsonl, DIR/checkpoint.npz, "
         "DIR/summary.json (and TensorBoard events in DIR/tb if tensorboardX is installed; a "
         "Weights & Biases run with --wandb), then prints an evaluation against random "
-        "opponents.",
+        "opponents. Uses every device: on a CPU the cores (at most 8) as host devices, "
+        "whole seeds per device when they split evenly, else each seed's envs split over "
+        "them (shard=envs; self-play schemes); it prints which. --set devices=1, or "
+        "ZACL_DEVICES=1 in the environment, keeps a run on one device (ZACL_DEVICES=N: at "
+        "most N).",
         epilog=EPILOG_TRAIN.format(keys=_config_keys_help()),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("env", nargs="?", metavar="ENV",
@@ -475,6 +479,8 @@ def _fail(prog: str, msg: str) -> int:
 
 
 def _train(args) -> int:
+    import jax
+
     from zacl import envs
     from zacl.train import (
         WANDB_HINT,
@@ -483,6 +489,7 @@ def _train(args) -> int:
         NonFiniteError,
         Run,
         RunDirError,
+        auto_devices,
         check_new_run_dir,
         format_summary,
         load_run,
@@ -524,12 +531,25 @@ def _train(args) -> int:
                 cfg = dataclasses.replace(cfg, curriculum=on, sampler=sampler)
             validate(cfg)
             check_new_run_dir(args.out, resume_hint=True)
+            why = None
+            if not _devices_set(args):  # every core (or GPU) unless told otherwise
+                one = cfg
+                cfg, why = auto_devices(cfg, args.seeds, min(len(jax.devices()),
+                                                             _auto_device_count()))
             try:
-                run = Run(cfg, args.seeds, args.steps or 2_000_000, args.out)
+                try:
+                    run = Run(cfg, args.seeds, args.steps or 2_000_000, args.out)
+                except ConfigError:
+                    if why is None:
+                        raise
+                    why = None  # the split does not fit this config: one device
+                    run = Run(one, args.seeds, args.steps or 2_000_000, args.out)
             except (TypeError, ValueError) as e:
                 if isinstance(e, ConfigError):
                     raise
                 raise ConfigError("--set env.*", str(e)) from None
+            if why:
+                print(f"{prog}: {why}", flush=True)
             resume = False
         validate(run.cfg)
         if resume:
@@ -781,10 +801,35 @@ def _checkpoint_iteration(run) -> int:
     return int(np.asarray(read_checkpoint(run)[1]["iteration"]))
 
 
+def _devices_set(args) -> bool:
+    """Whether ``--set devices=...`` was given."""
+    return any(kv.partition("=")[0].strip() == "devices" for kv in getattr(args, "set", None)
+               or [])
+
+
+def _auto_device_count() -> int:
+    """How many devices ``zacl train`` may spread a run over when ``--set devices`` is not
+    given: ``ZACL_DEVICES`` (a number, or ``auto``: the CPU cores, at most 8)."""
+    v = os.environ.get("ZACL_DEVICES", "auto").strip().lower()
+    if v in ("", "auto"):
+        return min(os.cpu_count() or 1, 8)
+    try:
+        n = int(v)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ConfigError("ZACL_DEVICES", f"must be a whole number >= 1 or auto, got {v!r}")
+    return n
+
+
 def _expose_requested_devices(args) -> None:
-    """``--set devices=N`` on a CPU: expose the cores as N host devices before JAX starts
-    (it reads XLA_FLAGS once), so the option works without setting XLA_FLAGS by hand. An
-    XLA_FLAGS that already names a device count is left alone."""
+    """Expose the CPU's cores as host devices before JAX starts (it reads XLA_FLAGS once),
+    so device options work without setting XLA_FLAGS by hand: ``--set devices=N``; for
+    ``zacl train`` without it, as many as :func:`_auto_device_count` allows, and on
+    ``--resume`` as many as the run was made with. An XLA_FLAGS that already names a device
+    count is left alone."""
+    from zacl.bench import expose_host_devices
+
     n = 1
     for kv in getattr(args, "set", None) or []:
         key, _, value = kv.partition("=")
@@ -793,15 +838,24 @@ def _expose_requested_devices(args) -> None:
                 n = int(value)
             except ValueError:
                 return  # the config's validation names the bad value
+    if args.command == "train" and getattr(args, "resume", None):
+        try:
+            with open(os.path.join(args.resume, "config.json")) as f:
+                n = int(json.load(f)["config"]["devices"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return  # load_run names what is wrong with the directory
+    elif args.command == "train" and not _devices_set(args):
+        n = _auto_device_count()
     if n > 1:
-        from zacl.bench import expose_host_devices
-
         expose_host_devices(n)
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    _expose_requested_devices(args)
+    try:
+        _expose_requested_devices(args)
+    except ConfigError as e:
+        return _fail(f"zacl {args.command}", str(e))
     if args.command == "train":
         return _train(args)
     if args.command == "table1":

@@ -42,7 +42,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from zacl import __version__, checkpoint
-from zacl.config import ConfigError, TrainConfig, validate
+from zacl.config import SCHEMES, ConfigError, TrainConfig, validate
 from zacl.envs import make
 from zacl.rundir import (
     LOCK_FILE,
@@ -61,10 +61,42 @@ from zacl.rundir import (
 from zacl.trainer import Trainer, TrainState
 
 __all__ = ["Run", "RunDirError", "NonFiniteError", "train", "load_run", "load_state",
-           "check_new_run_dir", "evaluate_run", "format_summary"]
+           "check_new_run_dir", "evaluate_run", "format_summary", "auto_devices"]
 
 CONFIG_FILE, METRICS_FILE, CKPT_FILE, SUMMARY_FILE = (
     "config.json", "metrics.jsonl", "checkpoint.npz", "summary.json")
+
+
+def auto_devices(cfg: TrainConfig, seeds: int, available: int | None = None):
+    """How ``zacl train`` spreads a run over ``available`` local devices (default: all of
+    ``jax.devices()``; on a CPU the cores, which the CLI exposes as host devices) when the
+    user does not set ``devices``. Returns ``(cfg, why)``: ``cfg`` with ``devices`` and
+    ``shard`` chosen, and a line that says so (None when it stays on one device).
+
+    - Whole seeds per device (``shard=seeds``) when the seeds split evenly over two or more
+      devices: the same results as on one device, up to float rounding.
+    - Otherwise each seed's envs split over the devices (``shard=envs``, data-parallel; not
+      bit-identical to one device, see docs/design.md) for the self-play schemes (mappo,
+      zacl, selfplay, rnad), over the most devices that divide ``num_envs``.
+    - Otherwise (FSP, PFSP, PSRO with one seed, or envs that do not split) one device.
+    Both splits measured faster than one device on the 2-core VM (README, "Speed")."""
+    n = len(jax.devices()) if available is None else available
+    if cfg.devices != 1 or n < 2:
+        return cfg, None
+
+    def most(k: int) -> int:  # the most devices (<= n) that split k evenly
+        return max(d for d in range(1, n + 1) if k % d == 0)
+
+    d = most(seeds)
+    if d > 1:
+        return (dataclasses.replace(cfg, devices=d, shard="seeds"),
+                f"{d} devices, {seeds // d} seed(s) each (--set devices=1 for one device)")
+    d = most(cfg.num_envs)
+    if d > 1 and SCHEMES[cfg.algo] in ("selfplay", "rnad"):
+        return (dataclasses.replace(cfg, devices=d, shard="envs"),
+                f"{d} devices, each seed's {cfg.num_envs} envs split over them "
+                f"(shard=envs; --set devices=1 for one device)")
+    return cfg, None
 
 
 @dataclasses.dataclass
@@ -919,8 +951,9 @@ def _train(run: Run, resume: bool, progress: bool, evaluate: bool, log, wandb_pr
                     if it == end:  # a log point
                         if it in run.generations:
                             gen = run.generations.index(it) + 1
-                            ts = psro.end_generation(estimator, ts, gen, jax.random.PRNGKey(
-                                run.cfg.seed * 7919 + gen))
+                            ts = run._place(psro.end_generation(  # sharded as before
+                                estimator, ts, gen, jax.random.PRNGKey(run.cfg.seed * 7919
+                                                                       + gen)))
                         m, mdt = pending
                         pending = None
                         wall = wall_before + time.perf_counter() - start
