@@ -535,7 +535,7 @@ def _train(args) -> int:
             if not _devices_set(args):  # every core (or GPU) unless told otherwise
                 one = cfg
                 cfg, why = auto_devices(cfg, args.seeds, min(len(jax.devices()),
-                                                             _auto_device_count()))
+                                                             _device_cap() or 10**6))
             try:
                 try:
                     run = Run(cfg, args.seeds, args.steps or 2_000_000, args.out)
@@ -807,12 +807,13 @@ def _devices_set(args) -> bool:
                or [])
 
 
-def _auto_device_count() -> int:
-    """How many devices ``zacl train`` may spread a run over when ``--set devices`` is not
-    given: ``ZACL_DEVICES`` (a number, or ``auto``: the CPU cores, at most 8)."""
+def _device_cap() -> int | None:
+    """``ZACL_DEVICES``: the most devices ``zacl train`` spreads a run over when ``--set
+    devices`` is not given (a number), or None for ``auto`` (unset): every device, on a CPU
+    the cores (at most 8)."""
     v = os.environ.get("ZACL_DEVICES", "auto").strip().lower()
     if v in ("", "auto"):
-        return min(os.cpu_count() or 1, 8)
+        return None
     try:
         n = int(v)
     except ValueError:
@@ -825,7 +826,7 @@ def _auto_device_count() -> int:
 def _expose_requested_devices(args) -> None:
     """Expose the CPU's cores as host devices before JAX starts (it reads XLA_FLAGS once),
     so device options work without setting XLA_FLAGS by hand: ``--set devices=N``; for
-    ``zacl train`` without it, as many as :func:`_auto_device_count` allows, and on
+    ``zacl train`` without it, as many as :func:`_device_cap` allows (the cores), and on
     ``--resume`` as many as the run was made with. An XLA_FLAGS that already names a device
     count is left alone."""
     from zacl.bench import expose_host_devices
@@ -845,7 +846,7 @@ def _expose_requested_devices(args) -> None:
         except (OSError, ValueError, KeyError, TypeError):
             return  # load_run names what is wrong with the directory
     elif args.command == "train" and not _devices_set(args):
-        n = _auto_device_count()
+        n = _device_cap() or min(os.cpu_count() or 1, 8)  # host devices: the CPU's cores
     if n > 1:
         expose_host_devices(n)
 
