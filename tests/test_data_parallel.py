@@ -314,14 +314,16 @@ def test_zacl_train_spreads_one_seed_over_the_cores_by_default_and_resumes_on_th
     that says so, and a resume (here with ZACL_DEVICES=1) that runs on the devices the
     run was made with."""
     out = tmp_path / "run"
-    sets = [a for kv in FAST for a in ("--set", kv)]
-    r = _cli(["train", "predator-prey", "--steps", str(8 * 16 * 3), "--out", str(out),
-              "--no-progress", "--no-eval", *sets], "2", tmp_path)
+    tiny = ["num_envs=8", "rollout_len=4", "epochs=1", "minibatches=1", "hidden=8",
+            "iters_per_call=3", "capacity=16", "max_insert=4"]  # a matrix game: fast to compile
+    sets = [a for kv in tiny for a in ("--set", kv)]
+    r = _cli(["train", "rps", "--steps", str(8 * 4 * 3), "--out", str(out), "--no-progress",
+              "--no-eval", *sets], "2", tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "zacl train: 2 devices, each seed's 8 envs split over them" in r.stdout
     cfg = json.loads((out / "config.json").read_text())["config"]
     assert (cfg["devices"], cfg["shard"]) == (2, "envs")
-    r = _cli(["train", "--resume", str(out), "--steps", str(8 * 16 * 6), "--no-progress",
+    r = _cli(["train", "--resume", str(out), "--steps", str(8 * 4 * 6), "--no-progress",
               "--no-eval"], "1", tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads((out / "summary.json").read_text())["iterations"] == 6
