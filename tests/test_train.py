@@ -82,6 +82,27 @@ def test_runs_of_one_program_compile_it_once(resumed_pair, tmp_path, monkeypatch
     assert len(compiles) == 1
 
 
+def test_runs_of_one_configuration_share_their_jitted_functions():
+    """Runs that differ only in seed, budget or directory share one Trainer, so the jitted
+    functions built from it are traced once per process; another setting gets its own, and
+    every run keeps its own seed."""
+    a = Run(fast_cfg(), 2, 128, "")
+    b = Run(fast_cfg(extra=["seed=5"]), 1, 512, "")
+    c = Run(fast_cfg(extra=["hidden=8"]), 2, 128, "")
+    assert a.trainer is b.trainer and c.trainer is not a.trainer
+    assert (a.cfg.seed, b.cfg.seed) == (0, 5)
+    assert a.chunk_fn() is Run(fast_cfg(), 2, 999, "").chunk_fn()
+    assert a.chunk_fn() is not b.chunk_fn()  # other shapes (1 seed)
+    def first(ts):  # every actor parameter, per seed
+        return np.concatenate([np.asarray(x).reshape(len(x), -1)
+                               for x in jax.tree.leaves(ts.actor_params)], axis=1)
+
+    pa, pb = first(a.init_state()), first(b.init_state())  # seeds 0, 1 and seed 5
+    assert not np.array_equal(pa[0], pa[1]) and not np.array_equal(pa[0], pb[0])
+    assert np.array_equal(first(Run(fast_cfg(extra=["seed=5"]), 1, 1, "").init_state())[0],
+                          pb[0])
+
+
 def test_run_directory_contents(resumed_pair):
     a, b, *_ = resumed_pair
     rec = json.loads((b / "config.json").read_text())

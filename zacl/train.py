@@ -113,9 +113,8 @@ class Run:
     init_hook: object = None
 
     def __post_init__(self):
-        self.env = make(self.cfg.env, **self.cfg.env_kwargs)
-        self.trainer = Trainer(self.env, self.cfg, frozen=self.frozen)
-        self.cfg = self.trainer.cfg  # resolved
+        self.env, self.trainer = _shared_trainer(self.cfg, self.frozen)
+        self.cfg = self.cfg.resolved()
         spi = self.trainer.steps_per_iteration
         self.total_iters = max(1, math.ceil(self.total_steps / spi))
         self.generations: list[int] = []  # PSRO: iterations at which generations end
@@ -124,7 +123,6 @@ class Run:
 
             self.total_iters, self.generations = psro.plan(self.trainer, self.total_steps)
         self.mesh = None
-        self._memo = {}  # the shard-mapped seed init and one seed's state shapes, traced once
         if self.cfg.devices > 1:
             devs = jax.devices()
             if len(devs) < self.cfg.devices:
@@ -147,7 +145,7 @@ class Run:
         # own thread pool (see zacl.networks.mlp.init_members, which now initialises the
         # members one by one). Vmapped seeds or two inits in flight put more such kernels
         # in flight at once.
-        init = jax.jit(self._seed_init())
+        init = self.trainer.memo("jit init", lambda: jax.jit(self._seed_init()))
         per_seed = [jax.block_until_ready(init(jax.random.PRNGKey(self.cfg.seed + s)))
                     for s in range(self.seeds)]
         ts = jax.tree.map(lambda *x: jnp.stack(x), *per_seed)
@@ -159,21 +157,21 @@ class Run:
         """One seed's initialisation; data-parallel, every device initialises its envs."""
         if self.trainer.axis is None:
             return self.trainer.init
-        if "init" not in self._memo:
+
+        def build():
             # the state's structure (one device's shapes), which the specs are read from
             local = jax.eval_shape(jax.shard_map(
                 self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
                 out_specs=PartitionSpec(), check_vma=False), jax.random.PRNGKey(0))
-            self._memo["init"] = jax.shard_map(
-                self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
-                out_specs=self._specs(local, seed_axis=False), check_vma=False)
-        return self._memo["init"]
+            return jax.shard_map(self.trainer.init, mesh=self.mesh, in_specs=PartitionSpec(),
+                                 out_specs=self._specs(local, seed_axis=False), check_vma=False)
+
+        return self.trainer.memo("sharded init", build)
 
     def _one_seed_shapes(self):
-        """One seed's state as shapes (traced once per Run)."""
-        if "shapes" not in self._memo:
-            self._memo["shapes"] = jax.eval_shape(self._seed_init(), jax.random.PRNGKey(0))
-        return self._memo["shapes"]
+        """One seed's state as shapes (traced once per configuration)."""
+        return self.trainer.memo("shapes", lambda: jax.eval_shape(self._seed_init(),
+                                                                  jax.random.PRNGKey(0)))
 
     def state_shapes(self):
         """The shapes (and shardings) of :meth:`init_state`'s result, computed without
@@ -235,10 +233,17 @@ class Run:
         through ``io_callback``), when it says so: a signal or a due checkpoint then waits
         for one iteration, not for the whole call. Skipped iterations leave the state as it
         is, so ``done`` iterations here equal ``done`` iterations of any other call.
+
+        Built (and traced) once per configuration, state shapes and ``should_stop``.
         """
+        example = self.state_shapes() if example is None else example  # only its shapes
+        key = ("chunk", should_stop, tuple((tuple(x.shape), str(x.dtype))
+                                           for x in jax.tree.leaves(example)))
+        return self.trainer.memo(key, lambda: self._build_chunk(example, should_stop))
+
+    def _build_chunk(self, example, should_stop):
         k = self.cfg.iters_per_call
         step = jax.vmap(_checked(self.trainer.iterate))
-        example = self.state_shapes() if example is None else example  # only its shapes
         if self.trainer.axis is not None:  # data-parallel: each device its share of envs
             specs = self._specs(example)
             step = jax.shard_map(step, mesh=self.mesh, in_specs=(specs,),
@@ -636,6 +641,30 @@ def _wait(x) -> None:
     """Wait for ``x`` (a jax array) polling, so Python runs signal handlers meanwhile."""
     while not x.is_ready():
         time.sleep(0.02)
+
+
+# The Trainers of this process, by configuration (most recently used last): runs of one
+# configuration (a resumed run, the best responses of zacl compare, the tests' twin runs)
+# share one, so the jitted functions built from it (Trainer.memo) are traced once.
+_TRAINERS: dict = {}
+_TRAINERS_MAX = 8
+
+
+def _shared_trainer(cfg: TrainConfig, frozen):
+    """``(env, Trainer)`` for ``cfg`` and ``frozen``, made once per process and kept for
+    the :data:`_TRAINERS_MAX` most recently used configurations. Configurations that differ
+    only in ``seed`` share one (with ``seed = 0``): a Trainer's functions take their keys as
+    arguments, and the host loop derives them from the run's own seed."""
+    cfg = dataclasses.replace(cfg.resolved(), seed=0)  # as a run directory keeps it
+    key = json.dumps([dataclasses.asdict(cfg), frozen], sort_keys=True, default=repr)
+    hit = _TRAINERS.pop(key, None)
+    if hit is None:
+        env = make(cfg.env, **cfg.env_kwargs)
+        hit = (env, Trainer(env, cfg, frozen=frozen))
+    _TRAINERS[key] = hit
+    while len(_TRAINERS) > _TRAINERS_MAX:
+        del _TRAINERS[next(iter(_TRAINERS))]
+    return hit
 
 
 # Compiled training chunks of this process, by their program: runs with the same program

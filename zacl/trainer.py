@@ -31,7 +31,8 @@ ENV_AXIS = "envs"
 
 
 class Trainer:
-    """Pure functions for one configuration; holds no mutable state.
+    """Pure functions for one configuration; holds no state but :meth:`memo`'s cache of
+    functions built from them.
 
     ``frozen = (team, capacity)`` builds an exploitability learner: ``team`` never learns
     and plays from a pool of ``capacity`` policies (filled in by the caller, see
@@ -89,6 +90,15 @@ class Trainer:
     @property
     def steps_per_iteration(self) -> int:
         return self.learner.T * self.cfg.num_envs
+
+    def memo(self, key, build):
+        """``build()``, made once per ``key`` for this Trainer: the jitted functions built
+        from its parts (the host loop's seed init and chunk, the evaluation games), so runs
+        that share a Trainer (``zacl.train.Run`` does, per configuration) trace them once."""
+        cache = self.__dict__.setdefault("_memo", {})
+        if key not in cache:
+            cache[key] = build()
+        return cache[key]
 
     # ---- initialisation -----------------------------------------------------------------
     def init(self, key) -> TrainState:

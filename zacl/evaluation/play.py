@@ -7,6 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def _memo(trainer, key, build):
+    """``build()`` once per ``trainer`` and ``key`` (:meth:`zacl.trainer.Trainer.memo`), so
+    runs that share a Trainer trace its games once."""
+    memo = getattr(trainer, "memo", None)
+    return build() if memo is None else memo(key, build)
+
+
 def make_play(trainer, episodes: int):
     """A jitted ``play(key, actor_params, use_policy) -> per-episode team returns (E, 2)``.
 
@@ -50,7 +57,7 @@ def make_play(trainer, episodes: int):
         (_, _, ret, _, _, _), _ = jax.lax.scan(step, init, jax.random.split(key, env.horizon))
         return ret
 
-    return jax.jit(play)
+    return _memo(trainer, ("play", episodes), lambda: jax.jit(play))
 
 
 def _zero_hidden(trainer, batch):
@@ -131,7 +138,7 @@ def make_matchup(trainer, episodes: int):
     def play(key, params0, params1):
         return jax.vmap(one)(jax.random.split(key, episodes), params0, params1)
 
-    return jax.jit(play)
+    return _memo(trainer, ("matchup", episodes), lambda: jax.jit(play))
 
 
 def play_episode(trainer, actor_params, key, greedy: bool = False, init_state=None):
@@ -203,4 +210,4 @@ def make_episode_stats(trainer, episodes: int):
             out[f"{name}_return"] = ret[:, i].mean()
         return out
 
-    return jax.jit(jax.vmap(one_seed))
+    return _memo(trainer, ("episode stats", episodes), lambda: jax.jit(jax.vmap(one_seed)))
