@@ -192,12 +192,14 @@ def test_a_still_improving_best_response_trains_on_exactly_and_stale_settings_ar
     c = best_response(frozen, "prey", 320, str(tmp_path / "c"), 7, overrides=over,
                       progress=False, log=lambda *a: None, max_steps=1280)
     assert c["br_steps"] == 320
-    # other settings now (here a changed override): moved aside, trained again
+    # other settings now (here a changed override; one the compiled program does not hold,
+    # so the test compiles nothing more): moved aside, trained again
     logged = []
     d = best_response(frozen, "prey", 320, str(tmp_path / "c"), 7,
-                      overrides=[*over, "lr=3e-4"], progress=False, log=logged.append)
-    assert d["config"]["lr"] == 3e-4 and c["config"]["lr"] != 3e-4
-    assert any("other settings: lr=" in m for m in logged), logged
+                      overrides=[*over, "checkpoint_every=7"], progress=False,
+                      log=logged.append)
+    assert d["config"]["checkpoint_every"] == 7 and c["config"]["checkpoint_every"] != 7
+    assert any("other settings: checkpoint_every=" in m for m in logged), logged
     old = json.loads((tmp_path / "superseded-c" / "exploit.json").read_text())
     assert old == c  # nothing is lost
 

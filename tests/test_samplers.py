@@ -187,16 +187,23 @@ def test_an_env_without_state_from_vector_is_refused_for_gmm():
             make_curriculum(env, apply_overrides(cfg, [f"sampler={sampler}"]).resolved())
 
 
-def test_cli_curriculum_choice_reaches_the_config(tmp_path, capsys):
-    out = tmp_path / "run"
-    rc = cli.main(["train", "predator-prey", "--curriculum", "uniform", "--out", str(out),
-                   "--steps", "128", "--no-progress", "--no-eval",
-                   *[x for s in SMALL for x in ("--set", s)]])
-    assert rc == 0, capsys.readouterr().err
-    import json
+def test_cli_curriculum_choice_reaches_the_config(tmp_path, capsys, monkeypatch):
+    """``zacl train --curriculum uniform`` hands the host loop a run with that sampler (the
+    samplers' training is tested above; the host loop here stops before it starts)."""
+    import zacl.train
 
-    rec = json.loads((out / "config.json").read_text())
-    assert rec["config"]["curriculum"] is True and rec["config"]["sampler"] == "uniform"
+    seen = []
+
+    def stop(run, **kw):
+        seen.append(run.cfg)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(zacl.train, "train", stop)
+    rc = cli.main(["train", "predator-prey", "--curriculum", "uniform", "--out",
+                   str(tmp_path / "run"), "--steps", "128", "--no-progress", "--no-eval",
+                   *[x for s in SMALL for x in ("--set", s)]])
+    assert rc == 130 and len(seen) == 1, capsys.readouterr().err
+    assert seen[0].curriculum is True and seen[0].sampler == "uniform"
 
 
 @pytest.mark.slow  # compiles Ramp-Use's vision and a buffer update: ~40 s

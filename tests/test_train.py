@@ -69,17 +69,23 @@ def test_resume_is_exact(resumed_pair):
     assert any(moved)
 
 
-def test_runs_of_one_program_compile_it_once(resumed_pair, tmp_path, monkeypatch):
+def test_runs_of_one_program_compile_it_once_and_mappo_has_no_buffer(resumed_pair, tmp_path,
+                                                                     monkeypatch):
     # run A, its resume and run B are one program: compiled once in this process, and the
     # resume above is still exact with the kept executable
     assert resumed_pair[3] == 1
-    # another program (another network width) is compiled, not taken from the kept ones
+    # another program (MAPPO) is compiled, not taken from the kept ones; its run has no
+    # buffer and is evaluated against random play
     compiles = []
     real = zacl_train._compile
     monkeypatch.setattr(zacl_train, "_compile", lambda *x: compiles.append(1) or real(*x))
-    train(Run(fast_cfg(extra=["hidden=8"]), 2, 2 * 8 * 16, str(tmp_path / "c")),
-          progress=False, evaluate=False)
+    s = train(Run(fast_cfg("mappo"), 1, 2 * 8 * 16, str(tmp_path / "m")), progress=False,
+              evaluate=True)
     assert len(compiles) == 1
+    assert s["algo"] == "mappo"
+    assert set(s["eval"]) == {"trained_vs_random", "random_vs_random", "random_vs_trained"}
+    rec = json.loads((tmp_path / "m" / "metrics.jsonl").read_text().splitlines()[-1])
+    assert rec["buffer_size"] == 0 and rec["from_buffer_frac"] == 0
 
 
 def test_runs_of_one_configuration_share_their_jitted_functions():
@@ -197,15 +203,6 @@ def test_checkpoint_is_not_pickle(resumed_pair):
     a, *_ = resumed_pair
     with np.load(os.path.join(a, "checkpoint.npz"), allow_pickle=False) as z:
         assert all(z[k].dtype != object for k in z.files)
-
-
-def test_mappo_run_has_no_buffer(tmp_path):
-    s = train(Run(fast_cfg("mappo"), 1, 2 * 8 * 16, str(tmp_path / "m")), progress=False,
-              evaluate=True)
-    assert s["algo"] == "mappo"
-    assert set(s["eval"]) == {"trained_vs_random", "random_vs_random", "random_vs_trained"}
-    rec = json.loads((tmp_path / "m" / "metrics.jsonl").read_text().splitlines()[-1])
-    assert rec["buffer_size"] == 0 and rec["from_buffer_frac"] == 0
 
 
 def _run_cli(args, env=None, **kw):
