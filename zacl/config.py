@@ -20,6 +20,9 @@ ALGOS = ("zacl", "mappo", "selfplay", "fsp", "pfsp", "psro", "rnad")
 #: the opponent scheme behind each algo
 SCHEMES = {"zacl": "selfplay", "mappo": "selfplay", "selfplay": "selfplay", "fsp": "fsp",
            "pfsp": "pfsp", "psro": "psro", "rnad": "selfplay"}
+#: the schemes whose envs all play one pairing (latest against latest), so ``shard = envs``
+#: can split a seed's envs over devices; the pool schemes play opponents in env blocks
+ENV_SPLIT_SCHEMES = ("selfplay",)
 #: ``--curriculum`` choices: name -> (``curriculum`` switch, ``sampler``)
 CURRICULA = {"none": (False, "buffer"), "zacl": (True, "buffer"), "uniform": (True, "uniform"),
              "gmm": (True, "gmm"), "goalgan": (True, "goalgan")}

@@ -42,7 +42,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from zacl import __version__, checkpoint
-from zacl.config import SCHEMES, ConfigError, TrainConfig, validate
+from zacl.config import ENV_SPLIT_SCHEMES, SCHEMES, ConfigError, TrainConfig, validate
 from zacl.envs import make
 from zacl.rundir import (
     LOCK_FILE,
@@ -92,7 +92,7 @@ def auto_devices(cfg: TrainConfig, seeds: int, available: int | None = None):
         return (dataclasses.replace(cfg, devices=d, shard="seeds"),
                 f"{d} devices, {seeds // d} seed(s) each (--set devices=1 for one device)")
     d = most(cfg.num_envs)
-    if d > 1 and SCHEMES[cfg.algo] in ("selfplay", "rnad"):
+    if d > 1 and SCHEMES[cfg.algo] in ENV_SPLIT_SCHEMES:
         return (dataclasses.replace(cfg, devices=d, shard="envs"),
                 f"{d} devices, each seed's {cfg.num_envs} envs split over them "
                 f"(shard=envs; --set devices=1 for one device)")

@@ -18,7 +18,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from zacl.config import SCHEMES, ConfigError, TrainConfig
+from zacl.config import ENV_SPLIT_SCHEMES, SCHEMES, ConfigError, TrainConfig
 from zacl.curriculum.samplers import make_curriculum, variance_scores
 from zacl.envs.base import TeamEnv
 from zacl.learner.mappo import Layout, Learner, TrainState, make_actor
@@ -55,7 +55,7 @@ class Trainer:
             if cfg.num_envs % self.shards:
                 raise ConfigError("--set num_envs", f"{cfg.num_envs} envs cannot be split "
                                   f"evenly over {self.shards} devices (shard = envs)")
-            if frozen is None and SCHEMES[cfg.algo] not in ("selfplay", "rnad"):
+            if frozen is None and SCHEMES[cfg.algo] not in ENV_SPLIT_SCHEMES:
                 raise ConfigError("--set shard", f"shard=envs splits the envs of self-play "
                                   f"schemes (mappo, zacl, selfplay, rnad) and best "
                                   f"responses; {cfg.algo} plays opponent pools in env blocks "
