@@ -99,14 +99,22 @@ def test_runs_of_one_configuration_share_their_jitted_functions():
     assert (a.cfg.seed, b.cfg.seed) == (0, 5)
     assert a.chunk_fn() is Run(fast_cfg(), 2, 999, "").chunk_fn()
     assert a.chunk_fn() is not b.chunk_fn()  # other shapes (1 seed)
+
     def first(ts):  # every actor parameter, per seed
         return np.concatenate([np.asarray(x).reshape(len(x), -1)
                                for x in jax.tree.leaves(ts.actor_params)], axis=1)
 
     pa, pb = first(a.init_state()), first(b.init_state())  # seeds 0, 1 and seed 5
     assert not np.array_equal(pa[0], pa[1]) and not np.array_equal(pa[0], pb[0])
-    assert np.array_equal(first(Run(fast_cfg(extra=["seed=5"]), 1, 1, "").init_state())[0],
-                          pb[0])
+    # the shared Trainer (made with seed 0) gives seed 5 what a Trainer of its own gives
+    from zacl.envs import make
+    from zacl.trainer import Trainer
+
+    cfg = fast_cfg(extra=["seed=5"])
+    own = Trainer(make(cfg.env, **cfg.env_kwargs), cfg)
+    assert own is not b.trainer
+    ts = jax.jit(own.init)(jax.random.PRNGKey(5))
+    assert np.array_equal(first(jax.tree.map(lambda x: x[None], ts))[0], pb[0])
 
 
 def test_run_directory_contents(resumed_pair):
