@@ -232,6 +232,54 @@ def test_a_best_response_made_with_other_settings_is_moved_aside_not_lost(tmp_pa
     assert kept == json.loads(json.dumps(cases["br-2"]))  # nothing is lost
 
 
+def test_a_best_response_made_before_a_default_changed_is_kept_and_trained_on_as_made(
+        tmp_path, monkeypatch):
+    """A key in CHANGED_DEFAULTS (here, as if shuffle's default went from sort to feistel): a
+    response made with the old default still counts under the new one, and trains on from
+    its checkpoint with the setting it was made with; any other difference (or the other
+    direction) still counts as other settings."""
+    import dataclasses
+
+    from zacl import config
+    from zacl.config import TrainConfig
+    from zacl.evaluation import exploit
+    from zacl.evaluation.exploit import planned_br_config
+    from zacl.experiments.responses import best_response, supersede_stale
+
+    frozen = _tiny_frozen_run(tmp_path / "run")
+    over = ["epochs=1", "num_envs=16"]
+    monkeypatch.setattr(exploit, "still_improving", lambda curve: True)
+    quiet = lambda *a: None  # noqa: E731
+    made = best_response(frozen, "prey", 320, str(tmp_path / "a"), 7,
+                         overrides=[*over, "shuffle=sort"], progress=False, log=quiet)
+    new = planned_br_config(frozen, "prey", "auto", ["seed=7", *over, "shuffle=feistel"])
+    old = TrainConfig.from_dict(made["config"])
+    assert old.shuffle == "sort" and dataclasses.replace(old, shuffle="feistel") == new
+    assert not config.same_settings(old, new)  # no changed default: other settings
+    monkeypatch.setattr(config, "CHANGED_DEFAULTS", {"shuffle": ("sort", "feistel")})
+    assert config.same_settings(old, new) and not config.same_settings(new, old)
+    assert not config.same_settings(dataclasses.replace(old, lr=1.0), new)
+    logged = []
+    assert not supersede_stale(frozen, "prey", str(tmp_path / "a"), "auto",
+                               ["seed=7", *over, "shuffle=feistel"], logged.append)
+    on = best_response(frozen, "prey", 320, str(tmp_path / "a"), 7,
+                       overrides=[*over, "shuffle=feistel"], progress=False,
+                       log=logged.append, max_steps=640)
+    assert on["br_steps"] == 640 and on["config"]["shuffle"] == "sort"  # as it was made
+    assert not any("other settings" in m for m in logged), logged
+    assert not (tmp_path / "superseded-a").exists()  # nothing moved aside
+    # a training run of a comparison, the same way (compare._train_to resumes it as made)
+    from zacl.train import load_run
+
+    src = load_run(frozen).cfg
+    planned = dataclasses.replace(src, shuffle="feistel")
+    assert cmp._train_to(planned, 2, 640, frozen, False, quiet)["env_steps"] == 640
+    assert load_run(frozen).cfg.shuffle == "sort"
+    monkeypatch.setattr(config, "CHANGED_DEFAULTS", {})
+    with pytest.raises(ConfigError, match="another config"):
+        cmp._train_to(planned, 2, 960, frozen, False, quiet)
+
+
 def test_a_job_whose_directory_another_process_holds_waits_until_the_others_are_done(tmp_path):
     """compare.in_turn: two comparisons sharing a method directory (the ablation families'
     default variant) never train it twice at once and never fail on its lock."""

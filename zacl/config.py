@@ -160,6 +160,25 @@ NETWORKS = ("mlp", "attention", "mlp_lstm", "attention_lstm")
 #: without the key resume as they were trained)
 LEGACY_DEFAULTS = {"ensemble_targets": "shared"}
 
+#: defaults changed after runs were made with the old one: key -> (old default, new
+#: default). A run made with the old default still counts as one of the new default's
+#: settings (:func:`same_settings`), so a comparison or table started before the change
+#: keeps its runs and best responses, and resumes them with the setting they were made with.
+CHANGED_DEFAULTS: dict[str, tuple] = {}
+
+
+def same_settings(have: TrainConfig, want: TrainConfig) -> bool:
+    """Whether a saved run's config ``have`` counts as the planned config ``want``: equal,
+    or differing only in keys of ``CHANGED_DEFAULTS`` where ``have`` holds the old default and
+    ``want`` the new one (a run made before that default changed)."""
+    if have == want:
+        return True
+    for f in dataclasses.fields(TrainConfig):
+        a, b = getattr(have, f.name), getattr(want, f.name)
+        if a != b and CHANGED_DEFAULTS.get(f.name) != (a, b):
+            return False
+    return True
+
 
 KEY_HELP = {
     "seed": "first PRNG seed (seed s of --seeds S uses seed + s)",

@@ -36,7 +36,7 @@ import os
 import shutil
 import time
 
-from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, validate
+from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, same_settings, validate
 from zacl.experiments.responses import (
     DEFAULT_BR_MAX_MULT,
     best_response,
@@ -170,7 +170,7 @@ def _train_to(cfg, seeds, steps, run_dir, progress, log, init_hook=None):
             return summary
     if os.path.isfile(os.path.join(run_dir, CONFIG_FILE)):  # a checkpoint, or none yet
         run = load_run(run_dir, steps)
-        if run.cfg != Run(cfg, seeds, steps, run_dir).cfg:
+        if not same_settings(run.cfg, Run(cfg, seeds, steps, run_dir).cfg):
             raise ConfigError("--methods", f"{run_dir} was trained with another config; use "
                               "another --out or the same options")
         return train(run, resume=True, progress=progress, evaluate=False, log=log)

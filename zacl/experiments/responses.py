@@ -116,7 +116,7 @@ def supersede_stale(frozen_dir: str, team: str, out: str, policy: str = "auto",
     when it was trained with other settings than :func:`zacl.evaluation.exploit.exploit`
     would use against ``frozen_dir`` now (``overrides`` as :func:`best_response` passes
     them, the seed included), or says nothing of its settings; True when it did."""
-    from zacl.config import TrainConfig
+    from zacl.config import TrainConfig, same_settings
     from zacl.evaluation.exploit import EXPLOIT_FILE, planned_br_config
 
     saved = saved_config(out)
@@ -124,8 +124,8 @@ def supersede_stale(frozen_dir: str, team: str, out: str, policy: str = "auto",
         return False  # nothing trained there yet
     want = planned_br_config(frozen_dir, team, policy, list(overrides))
     have = None if saved is None else TrainConfig.from_dict(saved)
-    if have == want:
-        return False
+    if have is not None and same_settings(have, want):
+        return False  # (a run made before a default changed keeps its setting)
     why = "no record of its settings" if have is None else "other settings: " + ", ".join(
         f"{k}={getattr(have, k)!r} (now {getattr(want, k)!r})"
         for k in TrainConfig.__dataclass_fields__ if getattr(have, k) != getattr(want, k))
