@@ -12,6 +12,12 @@
 # checkpoints the current piece) and every finished piece is kept, every interrupted one
 # continues from its checkpoint. Reports: RUNS_DIR/abl-FAMILY/ablate.md (rewritten after
 # every round of best responses, so partial results can be read at any time).
+# The lanes import zacl when each family starts, so run them from a fixed checkout of the
+# code the ablations began with, not from a working tree that changes meanwhile:
+#   git worktree add --detach /work/abl-code 0f74fe1   # minibatch shuffle = sort
+#   PYTHONPATH=/work/abl-code bash benchmarks/ablations.sh
+# (the default shuffle became feistel after that commit; every variant and best response of
+# these families was made with sort).
 # A new machine loses RUNS_DIR: `python benchmarks/keep_results.py save` keeps the finished
 # best responses' records in results/ (commit it), and this script puts them back first.
 # Cost on the 2-core VM: per variant ~6M training steps and 72M-144M best-response steps
