@@ -48,7 +48,7 @@ def test_at_minibatch_sizes_it_samples_like_a_random_permutation():
     assert abs(gaps.mean() / (n / 3) - 1) < 0.01
 
 
-def test_the_default_is_jax_permutation():
+def test_sort_is_jax_permutation():
     key = jax.random.PRNGKey(5)
     assert np.array_equal(permutation("sort", key, 100), jax.random.permutation(key, 100))
     with pytest.raises(ValueError):

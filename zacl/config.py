@@ -65,7 +65,7 @@ class TrainConfig:
     frozen_network: str = ""
     ensemble: int = 0  # critics per team; 0 = by algo (zacl 3, mappo 1)
     ensemble_targets: str = "own"  # own (each member's own GAE return) | shared (the mean's)
-    shuffle: str = "sort"  # minibatch permutations: sort (jax.random.permutation) | feistel
+    shuffle: str = "feistel"  # minibatch permutations: feistel | sort (jax.random.permutation)
     # ZACL curriculum (paper Table 2, SPEC 2)
     curriculum: bool | None = None  # None = by algo (on for zacl, off for mappo)
     p_exp: float = 0.7
@@ -158,13 +158,13 @@ NETWORKS = ("mlp", "attention", "mlp_lstm", "attention_lstm")
 
 #: for config keys added after zacl 0.1, the value that behaves as 0.1 did (runs saved
 #: without the key resume as they were trained)
-LEGACY_DEFAULTS = {"ensemble_targets": "shared"}
+LEGACY_DEFAULTS = {"ensemble_targets": "shared", "shuffle": "sort"}
 
 #: defaults changed after runs were made with the old one: key -> (old default, new
 #: default). A run made with the old default still counts as one of the new default's
 #: settings (:func:`same_settings`), so a comparison or table started before the change
 #: keeps its runs and best responses, and resumes them with the setting they were made with.
-CHANGED_DEFAULTS: dict[str, tuple] = {}
+CHANGED_DEFAULTS: dict[str, tuple] = {"shuffle": ("sort", "feistel")}
 
 
 def same_settings(have: TrainConfig, want: TrainConfig) -> bool:
@@ -214,9 +214,9 @@ KEY_HELP = {
     "ensemble_targets": "critic targets: own (each member regresses on the GAE return "
                         "bootstrapped on its own value; default) | shared (every member on "
                         "that of the ensemble mean)",
-    "shuffle": "PPO's minibatch permutations: sort (jax.random.permutation; default) | "
-               "feistel (the same kind of random permutation without a sort, 9x cheaper to "
-               "draw; zacl/learner/shuffle.py)",
+    "shuffle": "PPO's minibatch permutations: feistel (a random permutation drawn without "
+               "a sort, 9x cheaper to draw; zacl/learner/shuffle.py; default) | sort "
+               "(jax.random.permutation, the default before 2026-12)",
     "curriculum": "state-buffer curriculum: true | false | auto (on for zacl only); "
                   "also --curriculum zacl|none",
     "p_exp": "probability that an episode starts from the buffer",
