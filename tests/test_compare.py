@@ -148,11 +148,11 @@ def test_settled_best_responses():
     assert settled(_record([1.0], still=True, steps=640), 640)  # no cap: never trains on
 
 
-def _tiny_frozen_run(path):
+def _tiny_frozen_run(path, extra=()):
     from zacl.config import TrainConfig, apply_overrides
     from zacl.train import Run, train
 
-    cfg = apply_overrides(TrainConfig.for_env("predator-prey", "mappo"), TINY)
+    cfg = apply_overrides(TrainConfig.for_env("predator-prey", "mappo"), [*TINY, *extra])
     train(Run(cfg, 2, 320, str(path)), progress=False, evaluate=False, log=lambda *a: None)
     return str(path)
 
@@ -246,7 +246,7 @@ def test_a_best_response_made_before_a_default_changed_is_kept_and_trained_on_as
     from zacl.evaluation.exploit import planned_br_config
     from zacl.experiments.responses import best_response, supersede_stale
 
-    frozen = _tiny_frozen_run(tmp_path / "run")
+    frozen = _tiny_frozen_run(tmp_path / "run", ["shuffle=sort"])  # made with the old one
     over = ["epochs=1", "num_envs=16"]
     monkeypatch.setattr(exploit, "still_improving", lambda curve: True)
     quiet = lambda *a: None  # noqa: E731
@@ -255,6 +255,7 @@ def test_a_best_response_made_before_a_default_changed_is_kept_and_trained_on_as
     new = planned_br_config(frozen, "prey", "auto", ["seed=7", *over, "shuffle=feistel"])
     old = TrainConfig.from_dict(made["config"])
     assert old.shuffle == "sort" and dataclasses.replace(old, shuffle="feistel") == new
+    monkeypatch.setattr(config, "CHANGED_DEFAULTS", {})
     assert not config.same_settings(old, new)  # no changed default: other settings
     monkeypatch.setattr(config, "CHANGED_DEFAULTS", {"shuffle": ("sort", "feistel")})
     assert config.same_settings(old, new) and not config.same_settings(new, old)
