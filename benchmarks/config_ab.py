@@ -19,25 +19,14 @@ threads; steadier than wall time when other work shares the machine) and wall ti
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
-
-def _best(fn, args, clock, rounds: int = 2, reps: int = 3) -> float:
-    import jax
-
-    jax.block_until_ready(fn(*args))
-    best = float("inf")
-    for _ in range(rounds):
-        t = clock()
-        for _ in range(reps):
-            out = fn(*args)
-        jax.block_until_ready(out)
-        best = min(best, (clock() - t) / reps)
-    return best
+from iteration_profile import _best  # (benchmarks/ is on the path when run as a script)
 
 
 def build(env: str, spec: str):
-    """(jitted iterate, its argument, env steps per iteration) of one variant."""
+    """(jitted iterate, its argument) of one variant."""
     import jax
 
     from zacl.config import TrainConfig, apply_overrides, validate
@@ -56,7 +45,7 @@ def build(env: str, spec: str):
     tr = Run(cfg, 1, 10**12, out="", frozen=frozen).trainer
     ts = jax.jit(tr.init)(jax.random.PRNGKey(0))
     ts = jax.block_until_ready(jax.jit(lambda s: tr.iterate_many(s, 3)[0])(ts))
-    return jax.jit(tr.iterate), ts, tr.steps_per_iteration
+    return jax.jit(tr.iterate), ts
 
 
 def main() -> None:
@@ -69,14 +58,12 @@ def main() -> None:
     rows = {name: [] for name in built}
     for r in range(a.rounds):
         line = []
-        for name, (fn, ts, _) in built.items():
-            cpu = 1e3 * _best(fn, (ts,), time.process_time)
-            wall = 1e3 * _best(fn, (ts,), time.perf_counter)
+        for name, (fn, ts) in built.items():
+            cpu = 1e3 * _best(fn, (ts,), 2, 3, time.process_time)
+            wall = 1e3 * _best(fn, (ts,), 2, 3)
             rows[name].append((cpu, wall))
             line.append(f"{name}: cpu {cpu:.0f} ms, wall {wall:.0f} ms")
         print(f"round {r + 1}: " + " | ".join(line), flush=True)
-    import statistics
-
     med = {name: [statistics.median(v[i] for v in vals) for i in (0, 1)]
            for name, vals in rows.items()}
     first = next(iter(med))
@@ -87,6 +74,7 @@ def main() -> None:
         print(f"| {name} | {', '.join(f'{x:.0f}' for x, _ in vals)} | "
               f"{', '.join(f'{x:.0f}' for _, x in vals)} | {c:.0f}, {w:.0f} | "
               f"x{med[first][0] / c:.2f}, x{med[first][1] / w:.2f} |")
+
 
 if __name__ == "__main__":
     main()

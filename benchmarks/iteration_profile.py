@@ -27,17 +27,19 @@ import argparse
 import time
 
 
-def _best(fn, args, rounds: int, reps: int) -> float:
+def _best(fn, args, rounds: int, reps: int, clock=time.perf_counter) -> float:
+    """Seconds per call of ``fn(*args)``: the best of ``rounds`` runs of ``reps`` calls, by
+    ``clock`` (wall time, or e.g. ``time.process_time`` for the process's CPU time)."""
     import jax
 
     jax.block_until_ready(fn(*args))
     best = float("inf")
     for _ in range(rounds):
-        t = time.perf_counter()
+        t = clock()
         for _ in range(reps):
             out = fn(*args)
         jax.block_until_ready(out)
-        best = min(best, (time.perf_counter() - t) / reps)
+        best = min(best, (clock() - t) / reps)
     return best
 
 
