@@ -33,7 +33,7 @@ import numpy as np
 
 from zacl.config import TrainConfig, apply_overrides, validate
 from zacl.experiments.compare import _train_to, parse_method
-from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci
+from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, p_text, verdict, welch_p
 
 COMMON = ["network=mlp", "hidden=64,64"]
 STUDIES = {
@@ -194,8 +194,8 @@ def report(out, study_name, plan, steps, seeds):
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     base = study["baseline"]
     if base in result["methods"]:
-        lines += ["", f"Differences from {base} (method - {base}; 'tied' when the interval "
-                  "holds 0):", ""]
+        lines += ["", f"Differences from {base} (method - {base}, its 95% interval and "
+                  "Welch's p; 'tied' when the two methods' 95% intervals overlap):", ""]
         for name in names:
             if name == base:
                 continue
@@ -203,9 +203,10 @@ def report(out, study_name, plan, steps, seeds):
                 a = result["methods"][name]["final"][key]
                 b = result["methods"][base]["final"][key]
                 lo, hi = bootstrap_diff_ci(a, b)
-                tag = "tied" if lo <= 0 <= hi else ("higher" if lo > 0 else "lower")
+                tag = verdict(a, b, ("lower", "higher"))
+                tag = tag if tag == "tied" else tag.split()[0]  # "lower better" -> "lower"
                 lines.append(f"- {name} {key}: {np.mean(a) - np.mean(b):+.3f} "
-                             f"[{lo:+.3f}, {hi:+.3f}] {tag}")
+                             f"[{lo:+.3f}, {hi:+.3f}] (Welch p {p_text(welch_p(a, b))}) {tag}")
     if study_name == "hns":
         lines += ["", "Phases reached (env step of first detection per seed; - = never):", ""]
         for name in names:

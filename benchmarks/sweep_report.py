@@ -6,9 +6,9 @@ Per family (RUNS_DIR/sweep-FAMILY, a `zacl compare` whose first method is the cu
 default) it prints every setting's strongest-best-response exploitability of the prey
 (mean over training seeds [95% bootstrap interval]; lower is better), its difference from
 the default with the interval, and the pick. The rule, the same for every method: a setting
-replaces the default only when it is the lowest and its interval of the difference from
-the default lies below 0; otherwise the default stays ("tied" is not evidence for a
-change). Families still running are reported as far as they got.
+replaces the default only when it is the lowest and better than the default beyond noise
+(its 95% interval and the default's lie apart, `stats.verdict`); otherwise the default
+stays ("tied" is not evidence for a change). Families still running are reported as far as they got.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import sys
 
 from zacl.experiments.compare import collect, parse_method, pick_setting
 from zacl.experiments.responses import difference
+from zacl.experiments.stats import p_text
 
 FAMILIES = ("zacl", "rnad", "fsp", "pfsp", "psro")
 
@@ -40,7 +41,8 @@ def family_table(out: str) -> list[str]:
         d = None if name == default or default not in rows else \
             difference(r["max_br"], rows[default]["max_br"], (name, default))
         diff = "" if d is None else \
-            f"{d['diff']:+.1f} [{d['diff_ci'][0]:+.1f}, {d['diff_ci'][1]:+.1f}]"
+            f"{d['diff']:+.1f} [{d['diff_ci'][0]:+.1f}, {d['diff_ci'][1]:+.1f}] " \
+            f"(p {p_text(d['welch_p'])}) {d['verdict']}"
         lines.append(f"| {name} | {setting} | {r['max_mean']:.1f} [{r['max_ci'][0]:.1f}, "
                      f"{r['max_ci'][1]:.1f}] | {r['br_seeds_done']}/{spec['br_seeds']} | "
                      f"{r['still_improving']} | {diff} |")

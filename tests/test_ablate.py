@@ -25,25 +25,40 @@ def test_every_variant_is_a_valid_zacl_config(family):
 
 
 def _result(diffs):
-    """A compare result with one pair per (a, b, diff, lo, hi)."""
+    """A compare result with one pair per (a, b, diff, lo, hi, verdict)."""
     return {"pairs": [{"steps": 100, "a": a, "b": b, "diff": d, "diff_ci": [lo, hi],
-                       "verdict": "x"} for a, b, d, lo, hi in diffs]}
+                       "welch_p": 0.5, "verdict": v} for a, b, d, lo, hi, v in diffs]}
 
 
 def test_claims_read_lower_exploitability_as_better():
-    res = _result([("variance", "td", -5.0, -9.0, -1.0),  # variance lower: holds
-                   ("gae", "variance", 1.0, -2.0, 4.0)])  # holds 0: tied
+    res = _result([("variance", "td", -5.0, -9.0, -1.0, "variance better"),  # holds
+                   ("gae", "variance", 1.0, -2.0, 4.0, "tied")])
     got = {c["claim"]: c for c in claims("metric", res)}
     assert got["variance above td"]["status"] == "holds"
     assert got["variance above gae"]["status"] == "tied"
     # the pair came as gae - variance; the claim reads variance - gae
     assert got["variance above gae"]["diff"] == -1.0
     assert got["variance above gae"]["diff_ci"] == [-4.0, 2.0]
-    res = _result([("p0_7", "p0_9", 3.0, 1.0, 5.0), ("p0_1", "p0_7", 2.0, -1.0, 5.0)])
+    res = _result([("p0_7", "p0_9", 3.0, 1.0, 5.0, "p0_9 better"),
+                   ("p0_1", "p0_7", 2.0, -1.0, 5.0, "tied")])
     got = {c["claim"]: c["status"] for c in claims("p_exp", res)}
     assert got["p0_7 at least as good as p0_9"] == "reversed"
     assert got["p0_7 above p0_1"] == "tied"
     assert got["p0_9 above p0_1"] == "not measured yet"
+
+
+def test_a_claim_is_tied_while_the_intervals_overlap_even_if_the_difference_is_apart():
+    from zacl.experiments.responses import difference
+
+    # every bootstrap interval of a mean of 3 seeds is [min, max]: [1, 6] and [5.5, 8]
+    # overlap, though the difference's interval lies below 0
+    d = difference([1.0, 2.0, 6.0], [5.5, 7.0, 8.0], ("variance", "td"))
+    assert d["diff_ci"][1] < 0 and d["verdict"] == "tied" and 0.05 < d["welch_p"] < 0.2
+    got = claims("metric", {"pairs": [{"steps": 100, "a": "variance", "b": "td", **d}]})
+    assert got[0]["status"] == "tied" and got[0]["welch_p"] == d["welch_p"]
+    d = difference([1.0, 2.0, 3.0], [5.5, 7.0, 8.0], ("variance", "td"))  # apart
+    got = claims("metric", {"pairs": [{"steps": 100, "a": "variance", "b": "td", **d}]})
+    assert got[0]["status"] == "holds"
 
 
 def test_unknown_family_is_one_line(tmp_path, capsys):

@@ -47,6 +47,21 @@ def test_bootstrap_intervals():
     assert verdict([10.0, 11.0, 12.0], [1.0, 2.0, 3.0], ("a", "b")) == "b better"
     assert verdict([1.0, 2.0, 3.0], [10.0, 11.0, 12.0], ("a", "b")) == "a better"
     assert verdict([1.0, 5.0, 3.0], [2.0, 4.0, 3.5], ("a", "b")) == "tied"
+    # the means' intervals overlap ([1, 6] and [5.5, 8]) though the difference's does not
+    # hold 0: tied (the project's rule), where the difference's interval alone would not be
+    assert bootstrap_diff_ci([1.0, 2.0, 6.0], [5.5, 7.0, 8.0])[1] < 0
+    assert verdict([1.0, 2.0, 6.0], [5.5, 7.0, 8.0], ("a", "b")) == "tied"
+    assert verdict([8.0, 7.0, 5.5], [1.0, 2.0, 6.0], ("a", "b"), lower_is_better=False) \
+        == "tied"
+
+
+def test_welch_p_is_the_textbook_value():
+    from zacl.experiments.stats import p_text, welch_p
+
+    # t = -3 / sqrt(1/3 + 1/3) = -3.674 on 4 degrees of freedom: two-sided p = 0.0213
+    assert welch_p([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]) == pytest.approx(0.02131, abs=2e-5)
+    assert welch_p([1.0], [2.0, 3.0]) is None and welch_p([1.0, 1.0], [2.0, 2.0]) is None
+    assert p_text(0.02131) == "0.021" and p_text(1e-5) == "<0.001" and p_text(None) == "-"
 
 
 TINY = ["num_envs=16", "epochs=1", "hidden=16", "iters_per_call=2", "env.horizon=10"]

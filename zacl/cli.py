@@ -346,7 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--br-mult times its training steps, and write DIR/compare.md, DIR/compare.json, "
         "DIR/compare.png and DIR/curves.png: per point the strongest and the mean best "
         "response, means over seeds with 95% bootstrap intervals, BRs still improving, and "
-        "for each pair of methods the interval of the difference ('tied' when it holds 0). "
+        "for each pair of methods the difference, its interval and Welch's p ('tied' when "
+        "the two methods' 95% intervals overlap). "
         "The frozen team is the method's output (FSP: its pool's mixture; PSRO: its Nash "
         "mixture, with --points 1 only; otherwise the latest policy). Running the same "
         "command again resumes where it stopped.",
@@ -390,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
         "p_exp (0.1 / 0.7 / 0.9, Fig. 10). Every variant is trained and measured as by zacl "
         "compare (same options, resumable the same way), and DIR/ablate.md, "
         "DIR/ablate.json and DIR/ablate.png say per claim of the paper whether it holds, is "
-        "tied (the 95% interval of the difference holds 0) or is reversed.",
+        "tied (the two variants' 95% intervals overlap) or is reversed.",
         epilog="example:\n  zacl ablate sampler predator-prey --seeds 3 --steps 2e6 --out "
         "~/runs/ablate-sampler")
     ab.add_argument("family", metavar="FAMILY", help="metric, sampler, rescore or p_exp")

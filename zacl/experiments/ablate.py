@@ -8,7 +8,8 @@ way), and writes, besides compare's files,
 
 - ``OUT/ablate.json``: the family, its variants and per claim of the paper (e.g. "variance
   above td") the difference of the strongest-BR exploitability at the last point, its 95%
-  bootstrap interval and the verdict ("tied" when the interval holds 0);
+  bootstrap interval, Welch's p and the verdict ("tied" when the two variants' 95%
+  intervals overlap, ``stats.verdict``);
 - ``OUT/ablate.md``: the same as a table, under compare's report;
 - ``OUT/ablate.png``: exploitability along training, mean and 95% band per variant.
 
@@ -24,6 +25,7 @@ import shutil
 
 from zacl.experiments.compare import collect, compare, parse_method
 from zacl.experiments.responses import DEFAULT_BR_MAX_MULT
+from zacl.experiments.stats import p_text
 
 #: family -> (paper figure, variants as ``NAME=zacl,key=value`` specs, the paper's claims
 #: as (better, worse) pairs; ``("a", "b", "at least")``: a at least as good as b)
@@ -58,14 +60,16 @@ def claims(family: str, result: dict) -> list[dict]:
         sign = 1.0 if p["a"] == better else -1.0  # as better - worse
         lo, hi = sorted(sign * x for x in p["diff_ci"])
         diff = sign * p["diff"]
-        if hi < 0:
+        # the verdict decides (stats.verdict: tied when the two intervals overlap)
+        if p["verdict"] == f"{better} better":
             status = "holds"
-        elif lo > 0:
+        elif p["verdict"] == f"{worse} better":
             status = "reversed"
         else:
             status = "holds (tied)" if at_least else "tied"
         out.append({"claim": _text(claim), "steps": p["steps"], "diff": diff,
-                    "diff_ci": [lo, hi], "verdict": p["verdict"], "status": status})
+                    "diff_ci": [lo, hi], "welch_p": p.get("welch_p"),
+                    "verdict": p["verdict"], "status": status})
     return out
 
 
@@ -86,17 +90,19 @@ def report(out: str, family: str) -> dict:
     os.replace(tmp, os.path.join(out, ABLATE_FILE))
     lines = [f"# Ablation `{family}` (paper {fig}) on {result['spec']['env']}", "",
              "Exploitability of the frozen team (strongest of the best responses; lower is "
-             "better) at the last measured point. A claim holds when the 95% bootstrap "
-             "interval of the difference (better - worse) lies below 0, is tied when it "
-             "holds 0, and is reversed when it lies above 0.", "",
-             "| paper's claim | env steps | difference | 95% CI | status |",
-             "|---|---|---|---|---|"]
+             "better) at the last measured point. A claim holds when the two variants' 95% "
+             "bootstrap intervals lie apart with the better one lower, is reversed when "
+             "they lie apart the other way, and is tied when they overlap. The difference "
+             "(better - worse), its interval and Welch's p are given beside it.", "",
+             "| paper's claim | env steps | difference | 95% CI | Welch p | status |",
+             "|---|---|---|---|---|---|"]
     for c in rec["claims"]:
         if "steps" not in c:
-            lines.append(f"| {c['claim']} | - | - | - | {c['status']} |")
+            lines.append(f"| {c['claim']} | - | - | - | - | {c['status']} |")
         else:
             lines.append(f"| {c['claim']} | {c['steps']:,} | {c['diff']:.1f} | "
-                         f"[{c['diff_ci'][0]:.1f}, {c['diff_ci'][1]:.1f}] | {c['status']} |")
+                         f"[{c['diff_ci'][0]:.1f}, {c['diff_ci'][1]:.1f}] | "
+                         f"{p_text(c.get('welch_p'))} | {c['status']} |")
     with open(os.path.join(out, "compare.md")) as f:
         lines += ["", f.read()]
     with open(os.path.join(out, "ablate.md"), "w") as f:

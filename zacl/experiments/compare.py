@@ -15,7 +15,8 @@ budget, so it can be compared only at one point (``points=1``). It writes
   team, taking per training seed the strongest of its best responses (``max``) and their
   mean, with the mean over training seeds and its 95% bootstrap interval; how many best
   responses were still improving at the end of their budget; and, for every pair of
-  methods, the bootstrap interval of the difference and the verdict ("tied" when it holds 0);
+  methods, the bootstrap interval of the difference, Welch's p and the verdict ("tied"
+  when the two methods' 95% intervals overlap, ``stats.verdict``);
 - ``OUT/compare.png``: exploitability (strongest BR) against training steps, mean and 95%
   band per method; ``OUT/curves.png``: the training curves.
 
@@ -47,6 +48,7 @@ from zacl.experiments.responses import (
     supersede_stale,
     trained_on_text,
 )
+from zacl.experiments.stats import p_text
 
 COMPARE_FILE = "compare.json"
 
@@ -405,8 +407,9 @@ def _pairs(rows):
 def pick_setting(result: dict, default: str) -> tuple[str, str]:
     """A tuning sweep's choice from a comparison ``result`` whose methods are settings of
     one method: ``(setting, why)``. At the last point, the setting with the lowest
-    strongest-best-response exploitability replaces ``default`` only when the 95% interval
-    of its difference from the default lies below 0 (a tie is no evidence for a change);
+    strongest-best-response exploitability replaces ``default`` only when it is better
+    beyond noise (``stats.verdict``: the two 95% intervals apart; a tie is no evidence for
+    a change);
     ``why`` says "provisional" while best responses are still missing."""
     rows = result["rows"]
     if not rows:
@@ -423,7 +426,7 @@ def pick_setting(result: dict, default: str) -> tuple[str, str]:
     if best["method"] == default:
         return default, "the default is lowest" + note
     d = difference(best["max_br"], at[default]["max_br"], (best["method"], default))
-    if d is not None and d["diff_ci"][1] < 0:
+    if d is not None and d["verdict"] == f"{best['method']} better":
         return best["method"], "lower than the default beyond noise" + note
     return default, f"{best['method']} is lowest but tied with the default" + note
 
@@ -460,11 +463,13 @@ def _write_md(out, result):
             f"{br_steps_text(r)} | {r['still_improving']} | "
             f"{', '.join(f'{x:.1f}' for x in r['max_br'])} |")
     if result["pairs"]:
-        lines += ["", "| env steps | difference (strongest BR) | 95% CI | verdict |",
-                  "|---|---|---|---|"]
+        lines += ["", "Verdict: 'tied' when the two methods' 95% intervals overlap.", "",
+                  "| env steps | difference (strongest BR) | 95% CI | Welch p | verdict |",
+                  "|---|---|---|---|---|"]
         for p in result["pairs"]:
             lines.append(f"| {p['steps']:,} | {p['a']} - {p['b']} = {p['diff']:.1f} | "
-                         f"[{p['diff_ci'][0]:.1f}, {p['diff_ci'][1]:.1f}] | {p['verdict']} |")
+                         f"[{p['diff_ci'][0]:.1f}, {p['diff_ci'][1]:.1f}] | "
+                         f"{p_text(p.get('welch_p'))} | {p['verdict']} |")
     with open(os.path.join(out, "compare.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 

@@ -16,7 +16,7 @@ import shutil
 
 import numpy as np
 
-from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict
+from zacl.experiments.stats import bootstrap_ci, bootstrap_diff_ci, verdict, welch_p
 
 BR_SEED_OFFSET = 100_000
 BR_SEED_STRIDE = 1000  # best response r of a run uses seed  cfg.seed + offset + r * stride
@@ -201,11 +201,12 @@ def strongest(brs: list[dict]) -> dict:
 
 def difference(a, b, names: tuple[str, str]) -> dict | None:
     """``mean(a) - mean(b)`` of two methods' per-training-seed figures, its 95% bootstrap
-    interval and the verdict ("tied" when it holds 0); None with fewer than 2 seeds a side."""
+    interval, Welch's p and the verdict ("tied" when the two means' 95% intervals
+    overlap, ``stats.verdict``); None with fewer than 2 seeds a side."""
     if len(a) < 2 or len(b) < 2:
         return None
     return {"diff": float(np.mean(a) - np.mean(b)), "diff_ci": list(bootstrap_diff_ci(a, b)),
-            "verdict": verdict(a, b, names)}
+            "welch_p": welch_p(a, b), "verdict": verdict(a, b, names)}
 
 
 __all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "DEFAULT_BR_MAX_MULT", "RESTORED_FILE",

@@ -19,7 +19,8 @@ row. It writes
   best response's return (lower is better) with its 95% bootstrap interval, ranks beside
   the paper's, training samples (payoff-estimation steps included), best-response
   budget and how many best responses were still improving, and ZACL against every other
-  method (the interval of the difference; "tied" when it holds 0);
+  method (the difference, its interval and Welch's p; "tied" when the two methods'
+  intervals overlap, ``stats.verdict``);
 - ``OUT/table1.json``: the same, plus every figure per best-response and training seed;
 - ``OUT/table1.png``: a bar chart of ours (95% intervals) beside the paper's;
   ``OUT/curves.png``: the training curves of every method.
@@ -50,6 +51,7 @@ from zacl.experiments.responses import (
     strongest,
     trained_on_text,
 )
+from zacl.experiments.stats import p_text
 
 #: key, label, algo, steps multiplier, paper mean, paper std (paper Table 1; 3 seeds), and
 #: whether to measure the frozen prey both ways (FSP, PFSP: also the policy they do not output)
@@ -287,10 +289,13 @@ def _write(out: str, result: dict) -> None:
     lines += ["", f"Methods whose rank among the paper's six matches the paper's: "
               f"{', '.join(agree) if agree else 'none'}."]
     if result["against_zacl"]:
-        lines += ["", "| ZACL - method | difference | 95% CI | verdict |", "|---|---|---|---|"]
+        lines += ["", "Verdict: 'tied' when the two methods' 95% intervals overlap.", "",
+                  "| ZACL - method | difference | 95% CI | Welch p | verdict |",
+                  "|---|---|---|---|---|"]
         for c in result["against_zacl"]:
             lines.append(f"| ZACL - {c['method']} | {c['diff']:.1f} | [{c['diff_ci'][0]:.1f}, "
-                         f"{c['diff_ci'][1]:.1f}] | {c['verdict']} |")
+                         f"{c['diff_ci'][1]:.1f}] | {p_text(c.get('welch_p'))} | "
+                         f"{c['verdict']} |")
     with open(os.path.join(out, "table1.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     try:
