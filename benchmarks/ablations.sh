@@ -17,7 +17,10 @@
 #   git worktree add --detach /work/abl-code 0f74fe1   # minibatch shuffle = sort
 #   PYTHONPATH=/work/abl-code bash benchmarks/ablations.sh
 # (the default shuffle became feistel after that commit; every variant and best response of
-# these families was made with sort).
+# these families was made with sort). The reports the lanes write come from that checkout's
+# code too, whose verdicts still use the older rule (the difference's interval holding 0);
+# `python benchmarks/keep_results.py save` writes them again with the current code (tied
+# while the two variants' intervals overlap, with Welch's p) before it keeps them.
 # A new machine loses RUNS_DIR: `python benchmarks/keep_results.py save` keeps the finished
 # best responses' records in results/ (commit it), and this script puts them back first.
 # Cost on the 2-core VM: per variant ~6M training steps and 72M-144M best-response steps

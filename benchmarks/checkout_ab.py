@@ -6,8 +6,11 @@
 
 Each figure comes from a fresh process that imports the checkout's ``zacl`` (through
 PYTHONPATH), builds the env's default config for the algo (with ``--set`` overrides), and
-times plain ``iterate_many`` on one device: ``--iters`` iterations per compiled call, two
-warm-up calls (ZACL's buffer full), then the best of 3 calls. The two checkouts take turns
+times plain ``iterate_many`` on one device (``--set devices=...`` is not supported): ``--iters``
+iterations per compiled call, two warm-up calls, then the best of 3 calls. The warm-up does
+not fill ZACL's buffer (at the default 5 iterations per call predator-prey's 2000 states
+are about 60% full after it, hide-and-seek's 10,000 less), so this times a buffer still
+filling, the same for both checkouts. The two checkouts take turns
 in ABBA order (round 1 A then B, round 2 B then A, ...), since on this shared VM the first
 of two back-to-back processes was often the faster; the ratio reported is the geometric
 mean of the rounds' ratios. Plain ``iterate_many`` exists in every version, so this works

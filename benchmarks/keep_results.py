@@ -11,7 +11,11 @@ that carry its results:
 - every finished best response's record (``METHOD/at-STEPS/br-R/exploit.json``);
 - per method, the training curve of its last snapshot (``METHOD/at-STEPS/metrics.jsonl``).
 
-``save`` copies them from RUNS into ``results/`` (commit that folder); ``restore`` copies
+``save`` first renders each comparison's reports again from its best-response records with
+this checkout's code (the long experiments run from a fixed older checkout, whose reports
+may follow an older rule: ``zacl ablate``'s verdicts took the overlap rule on 2026-12-17;
+``--no-render`` copies them as they are), then copies them from RUNS into ``results/``
+(commit that folder); ``restore`` copies
 them back into RUNS where nothing is there yet, never overwriting, and marks every
 restored record. Running the comparison again then skips the methods whose best
 responses are all there, and trains the others again; a restored record is kept only when
@@ -19,7 +23,7 @@ the snapshot trained again here has the very frozen policies its best response f
 (``exploit.json``'s ``frozen_sha256``), else it is trained again
 (:func:`zacl.experiments.responses.best_response`).
 
-    python benchmarks/keep_results.py save [--runs /work/runs] [--into results]
+    python benchmarks/keep_results.py save [--runs /work/runs] [--into results] [--no-render]
     python benchmarks/keep_results.py restore [--runs /work/runs] [--into results]
 """
 
@@ -75,9 +79,26 @@ def comparisons(root: str) -> list[str]:
             if os.path.isfile(os.path.join(root, n, "compare-spec.json"))]
 
 
-def save(runs: str, into: str, log=print) -> int:
+def render(path: str, name: str) -> None:
+    """Write the reports of the comparison in ``path`` again from its best-response records:
+    ``ablate.md`` and the rest for an ablation family (``abl-FAMILY``), ``compare.md`` and
+    the rest for any other comparison."""
+    if name.startswith("abl-"):
+        from zacl.experiments.ablate import FAMILIES, report
+
+        if name[4:] in FAMILIES:
+            report(path, name[4:])
+            return
+    from zacl.experiments.compare import collect
+
+    collect(path)
+
+
+def save(runs: str, into: str, log=print, rerender: bool = True) -> int:
     n = 0
     for name in comparisons(runs):
+        if rerender:
+            render(os.path.join(runs, name), name)
         files = kept_files(os.path.join(runs, name))
         for rel in files:
             dst = os.path.join(into, name, rel)
@@ -116,8 +137,14 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", default="/work/runs", help="where the comparisons run")
     ap.add_argument("--into", default=os.path.join(os.path.dirname(os.path.dirname(
         os.path.abspath(__file__))), "results"), help="the kept copy (default: results/)")
+    ap.add_argument("--no-render", action="store_true",
+                    help="save: copy the reports as they are, without writing them again "
+                    "from the best-response records first")
     a = ap.parse_args(argv)
-    (save if a.action == "save" else restore)(a.runs, a.into)
+    if a.action == "save":
+        save(a.runs, a.into, rerender=not a.no_render)
+    else:
+        restore(a.runs, a.into)
     return 0
 
 

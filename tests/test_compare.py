@@ -458,7 +458,13 @@ def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp
               steps=320, seeds=2, points=1, br_mult=1.0, br_seeds=2, overrides=TINY,
               br_overrides=["epochs=1", "num_envs=16"], br_max_mult=1.0, progress=False)
     first = cmp.compare(str(runs / "c"), **kw, log=lambda *a: None)
+    # a report written by older code (the lanes run from a fixed checkout) is written again
+    # from the records before it is kept, unless asked not to
+    (runs / "c" / "compare.md").write_text("stale\n")
+    keep.save(str(runs), str(tmp_path / "as-is"), log=lambda *a: None, rerender=False)
+    assert (tmp_path / "as-is" / "c" / "compare.md").read_text() == "stale\n"
     keep.save(str(runs), str(kept), log=lambda *a: None)
+    assert (kept / "c" / "compare.md").read_text().startswith("# Exploitability")
     rel = sorted(os.path.relpath(os.path.join(t, f), kept) for t, _, fs in os.walk(kept)
                  for f in fs)
     assert "c/mappo/at-320/br-1/exploit.json" in rel and "c/compare.json" in rel

@@ -389,7 +389,8 @@ def collect(out: str) -> dict:
 
 
 def _pairs(rows):
-    """For every point and pair of methods with the same budget: the difference's interval."""
+    """For every point and pair of methods with the same budget: the difference, its
+    interval, Welch's p and the verdict (``responses.difference``)."""
     out = []
     by_point: dict[int, list[dict]] = {}
     for r in rows:

@@ -46,9 +46,10 @@ def bootstrap_diff_ci(a, b, level: float = 0.95, n: int = 10_000, seed: int = 0)
 
 def welch_p(a, b) -> float | None:
     """Two-sided p-value of Welch's t-test of ``mean(a) == mean(b)``; None when it is not
-    defined (fewer than 2 values a side, or no spread on either side)."""
+    defined (fewer than 2 values a side, no spread on either side, or a value not finite)."""
     x, y = (np.asarray(v, np.float64).ravel() for v in (a, b))
-    if x.size < 2 or y.size < 2 or (x.std() == 0 and y.std() == 0):
+    if x.size < 2 or y.size < 2 or (x.std() == 0 and y.std() == 0) or \
+            not (np.isfinite(x).all() and np.isfinite(y).all()):
         return None
     from scipy import stats  # a dependency of jax
 
@@ -71,4 +72,4 @@ def verdict(a, b, names=("A", "B"), lower_is_better: bool = True) -> str:
     return f"{better} better"
 
 
-__all__ = ["bootstrap_ci", "bootstrap_diff_ci", "verdict"]
+__all__ = ["bootstrap_ci", "bootstrap_diff_ci", "p_text", "verdict", "welch_p"]
