@@ -8,8 +8,10 @@ cheap to redo and deterministic. So this keeps, per comparison, only the small t
 that carry its results:
 
 - its reports (the top-level ``*.json``, ``*.md`` and ``*.png``);
-- every finished best response's record (``METHOD/at-STEPS/br-R/exploit.json``);
-- per method, the training curve of its last snapshot (``METHOD/at-STEPS/metrics.jsonl``).
+- every finished best response's record (``METHOD/at-STEPS/br-R/exploit.json``;
+  ``zacl table1``'s ``METHOD/br-POLICY-R/exploit.json``);
+- per method, the training curve of its last snapshot (``METHOD/at-STEPS/metrics.jsonl``;
+  ``zacl table1``'s ``METHOD/metrics.jsonl``).
 
 ``save`` first renders each comparison's reports again from its best-response records with
 this checkout's code (the long experiments run from a fixed older checkout, whose reports
@@ -39,15 +41,30 @@ from zacl.evaluation.exploit import EXPLOIT_FILE
 from zacl.experiments.responses import RESTORED_FILE
 
 REPORT_EXT = (".json", ".md", ".png")
+TABLE1_FILE = "table1.json"
 
 
 def kept_files(comparison: str) -> list[str]:
     """The paths, relative to ``comparison``, that :func:`save` keeps."""
     out = [n for n in sorted(os.listdir(comparison))
            if n.endswith(REPORT_EXT) and os.path.isfile(os.path.join(comparison, n))]
+    table = _is_table1(comparison)
     for method in sorted(os.listdir(comparison)):
         mdir = os.path.join(comparison, method)
         if not os.path.isdir(mdir):
+            continue
+        if table:
+            # table1's layout: METHOD/br-POLICY-R/exploit.json and METHOD/metrics.jsonl. A
+            # link is benchmarks/table1.sh's merged table pointing into a lane's directory,
+            # which keeps that run itself.
+            if os.path.islink(mdir):
+                continue
+            for br in sorted(os.listdir(mdir)):
+                path = os.path.join(mdir, br, EXPLOIT_FILE)
+                if br.startswith("br-") and os.path.isfile(path) and _with_settings(path):
+                    out.append(os.path.join(method, br, EXPLOIT_FILE))
+            if os.path.isfile(os.path.join(mdir, "metrics.jsonl")):
+                out.append(os.path.join(method, "metrics.jsonl"))
             continue
         snaps = sorted((int(d[3:]), d) for d in os.listdir(mdir)
                        if d.startswith("at-") and d[3:].isdigit())
@@ -71,18 +88,28 @@ def _with_settings(path: str) -> bool:
         return "config" in json.load(f)
 
 
+def _is_table1(path: str) -> bool:
+    return os.path.isfile(os.path.join(path, TABLE1_FILE)) and \
+        not os.path.isfile(os.path.join(path, "compare-spec.json"))
+
+
 def comparisons(root: str) -> list[str]:
-    """The comparison directories directly under ``root`` (each has a compare-spec.json)."""
+    """The comparison directories directly under ``root``: each has a compare-spec.json
+    (``zacl compare``, ``zacl ablate``) or a table1.json (``zacl table1``, written after its
+    first method)."""
     if not os.path.isdir(root):
         return []
     return [n for n in sorted(os.listdir(root))
-            if os.path.isfile(os.path.join(root, n, "compare-spec.json"))]
+            if os.path.isfile(os.path.join(root, n, "compare-spec.json"))
+            or _is_table1(os.path.join(root, n))]
 
 
 def render(path: str, name: str) -> None:
     """Write the reports of the comparison in ``path`` again from its best-response records:
     ``ablate.md`` and the rest for an ablation family (``abl-FAMILY``), ``compare.md`` and
     the rest for any other comparison."""
+    if _is_table1(path):
+        return  # its report needs the whole run (zacl table1 writes it after every method)
     if name.startswith("abl-"):
         from zacl.experiments.ablate import FAMILIES, report
 

@@ -17,7 +17,9 @@
 # each measured as two frozen policies, PSRO-3x at 3x the budget):
 #   lane 1: zacl, selfplay, psro3x      lane 2: rnad, fsp, pfsp, psro
 # Logs: RUNS_DIR/table1-lane-{1,2}.log. Resumable: pause with `pkill -INT -f "zacl table1"`
-# and run the same command again. Run it from a fixed checkout of the code, as
+# and run the same command again. Kept across machines like the other long experiments
+# (`python benchmarks/keep_results.py save`, commit results/; the lane directories keep the
+# records, the merged directory only its report). Run it from a fixed checkout of the code, as
 # ablations.sh says (the lanes import zacl when each lane starts):
 #   git worktree add --detach /work/t1-code HEAD
 #   PYTHONPATH=/work/t1-code bash benchmarks/table1.sh
@@ -32,6 +34,7 @@ LANE1=${TABLE1_LANE1:-zacl,selfplay,psro3x}
 LANE2=${TABLE1_LANE2:-rnad,fsp,pfsp,psro}
 mkdir -p "$RUNS"
 source benchmarks/lanes.sh
+restore_results "$RUNS"
 
 # the whole table in OUT: every method's run linked from the lane that made it
 merge_cmd="mkdir -p '$OUT' && for n in 1 2; do for d in '$OUT'-lane\$n/*/; do \

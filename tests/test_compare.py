@@ -440,6 +440,46 @@ def test_a_sweep_changes_a_default_only_beyond_noise():
     assert pick == "default" and "provisional: 0/2" in why
 
 
+def test_a_kept_table1_resumes_on_a_new_machine_without_its_best_responses_again(tmp_path):
+    """keep_results keeps zacl table1's records too (METHOD/br-POLICY-R), skips the merged
+    table's links into a lane's directory (benchmarks/table1.sh), and a restored table
+    trains its methods again but none of their best responses."""
+    import importlib.util
+    import shutil
+
+    from zacl.experiments.table1 import table1
+
+    spec = importlib.util.spec_from_file_location(
+        "keep_results", os.path.join(os.path.dirname(__file__), "..", "benchmarks",
+                                     "keep_results.py"))
+    keep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(keep)
+    runs, kept = tmp_path / "runs", tmp_path / "kept"
+    kw = dict(steps=320, seeds=2, br_mult=1.0, br_max_mult=1.0, br_seeds=2,
+              methods=["selfplay"], overrides=TINY, progress=False)
+    first_log = []
+    first = table1(str(runs / "t-lane1"), **kw, log=first_log.append)
+    trained_br = lambda m: "best response" in m and "for 320 env steps" in m  # noqa: E731
+    assert sum(map(trained_br, first_log)) == 2
+    (runs / "t").mkdir()
+    os.symlink(runs / "t-lane1" / "selfplay", runs / "t" / "selfplay")
+    shutil.copy(runs / "t-lane1" / "table1.json", runs / "t" / "table1.json")
+    keep.save(str(runs), str(kept), log=lambda *a: None)
+    rel = sorted(os.path.relpath(os.path.join(t, f), kept) for t, _, fs in os.walk(kept)
+                 for f in fs)
+    assert "t-lane1/selfplay/br-latest-1/exploit.json" in rel
+    assert "t-lane1/selfplay/metrics.jsonl" in rel and "t-lane1/table1.md" in rel
+    assert not any(r.startswith("t/selfplay") for r in rel)  # the link is not copied
+    assert not any(r.endswith(".npz") for r in rel)
+    shutil.rmtree(runs)
+    assert keep.restore(str(runs), str(kept), log=lambda *a: None) > 0
+    logged = []
+    again = table1(str(runs / "t-lane1"), **kw, log=logged.append)
+    assert any("training selfplay" in m for m in logged)  # trained again (deterministic)
+    assert not any(map(trained_br, logged)), logged
+    assert [r["per_br_seed"] for r in again["rows"]] == [r["per_br_seed"] for r in first["rows"]]
+
+
 def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp_path):
     """benchmarks/keep_results.py: the kept records put back into an empty runs folder;
     a method whose best responses are all there trains nothing, a method missing one is
