@@ -440,20 +440,27 @@ def test_a_sweep_changes_a_default_only_beyond_noise():
     assert pick == "default" and "provisional: 0/2" in why
 
 
-def test_a_kept_table1_resumes_on_a_new_machine_without_its_best_responses_again(tmp_path):
-    """keep_results keeps zacl table1's records too (METHOD/br-POLICY-R), skips the merged
-    table's links into a lane's directory (benchmarks/table1.sh), and a restored table
-    trains its methods again but none of their best responses."""
+def _keep_results():
+    """benchmarks/keep_results.py as a module."""
     import importlib.util
-    import shutil
-
-    from zacl.experiments.table1 import table1
 
     spec = importlib.util.spec_from_file_location(
         "keep_results", os.path.join(os.path.dirname(__file__), "..", "benchmarks",
                                      "keep_results.py"))
     keep = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(keep)
+    return keep
+
+
+def test_a_kept_table1_resumes_on_a_new_machine_without_its_best_responses_again(tmp_path):
+    """keep_results keeps zacl table1's records too (METHOD/br-POLICY-R), skips the merged
+    table's links into a lane's directory (benchmarks/table1.sh), and a restored table
+    trains its methods again but none of their best responses."""
+    import shutil
+
+    from zacl.experiments.table1 import table1
+
+    keep = _keep_results()
     runs, kept = tmp_path / "runs", tmp_path / "kept"
     kw = dict(steps=320, seeds=2, br_mult=1.0, br_max_mult=1.0, br_seeds=2,
               methods=["selfplay"], overrides=TINY, progress=False)
@@ -485,14 +492,9 @@ def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp
     a method whose best responses are all there trains nothing, a method missing one is
     trained again and keeps the restored records that faced the same policies, and a
     restored record that faced other policies is trained again."""
-    import importlib.util
     import shutil
 
-    spec = importlib.util.spec_from_file_location(
-        "keep_results", os.path.join(os.path.dirname(__file__), "..", "benchmarks",
-                                     "keep_results.py"))
-    keep = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(keep)
+    keep = _keep_results()
     runs, kept = tmp_path / "runs", tmp_path / "kept"
     kw = dict(env="predator-prey", methods=["mappo", "ent=mappo,entropy_coef=0.05"],
               steps=320, seeds=2, points=1, br_mult=1.0, br_seeds=2, overrides=TINY,
