@@ -7,6 +7,8 @@ Checked in a subprocess with two host devices (XLA's device count is fixed when 
   update on the whole rollout (full-batch minibatches, so only float summation order can
   differ): the gradients, value normaliser and advantage normalisation are those of the
   whole batch;
+- the critics' values that the curriculum asks for (stored states, candidates) are shared
+  out over the devices and gathered, and equal the one-device values;
 - after training iterations every leaf that should be the same on all devices (networks,
   optimisers, normalisers, the curriculum's buffer, the iteration) is bit-identical on
   both, while the envs' states differ between the devices' shares;
@@ -76,6 +78,19 @@ SCRIPT = textwrap.dedent("""
     res["loss_diff"] = abs(float(ref_m["predator/value_loss"])
                            - float(got_m["predator/value_loss"]))
 
+    # 1b. the critics' values for the curriculum, shared out over the devices, equal the
+    # one-device values (every device gets all of them); a batch too small is done whole
+    states = jax.vmap(env.sample_initial_state)(jax.random.split(key, 256))
+    glob = jax.vmap(env.global_state)(states)
+    ref_v = jax.jit(lambda s, g: one.learner.critique(s).values(0, g))(ts, glob)
+    spread = jax.shard_map(lambda s, g: two.learner.critique(s).values(0, g), mesh=mesh,
+                           in_specs=(P(), P()), out_specs=P(), check_vma=False)
+    got_v = jax.jit(spread)(ts, glob)
+    res["spread_shape_same"] = ref_v.shape == got_v.shape == (one.cfg.ensemble, 256)
+    res["spread_values_diff"] = float(np.max(np.abs(np.asarray(ref_v) - np.asarray(got_v))))
+    res["spread_gathers"] = "all_gather" in str(jax.make_jaxpr(spread)(ts, glob))
+    res["small_whole"] = "all_gather" not in str(jax.make_jaxpr(spread)(ts, glob[:10]))
+
     # 2. after iterations of the sharded chunk, the shared leaves are the same on both devices
     run = Run(apply_overrides(TrainConfig(algo="zacl"), fast + ["devices=2", "shard=envs",
                                                                "minibatches=2"]), 2, 10**6, "/x")
@@ -135,6 +150,8 @@ def test_one_seed_over_two_devices(tmp_path):
     assert res["update_moved"] > 1e-4, res  # the update did something to compare
     assert res["update_max_diff"] < 1e-5, res
     assert res["loss_diff"] < 1e-5, res
+    assert res["spread_shape_same"] and res["spread_gathers"] and res["small_whole"], res
+    assert res["spread_values_diff"] < 1e-6, res
     assert res["shared_same"] and res["n_shared"] > 20, res
     assert res["env_halves_differ"], res
     assert res["buffer_size"] > 0 and res["episodes"] > 0, res

@@ -245,3 +245,14 @@ def test_drop_solved_needs_the_env_hook_and_the_buffer():
             TrainConfig(algo="zacl"), ["drop_solved=true"]).resolved())
     with pytest.raises(ConfigError, match="drop_solved"):
         validate(apply_overrides(TrainConfig(algo="zacl"), ["drop_solved=true", "sampler=gmm"]))
+
+
+def test_the_score_signal_reads_every_slot_of_a_small_buffer_and_a_spread_of_a_large_one():
+    from zacl.curriculum.samplers import SIGNAL_STATES, signal_slots
+
+    # predator-prey's buffer (2000) whole: its logged signal is the one over every state
+    np.testing.assert_array_equal(np.asarray(signal_slots(2000)), np.arange(2000))
+    # hide-and-seek's (10000): every 5th slot, from the highest-scored to the lowest
+    big = np.asarray(signal_slots(10000))
+    assert len(big) <= SIGNAL_STATES and big[0] == 0 and big[-1] >= 10000 - 5
+    np.testing.assert_array_equal(np.diff(big), 5)

@@ -50,32 +50,53 @@ def _flat(tree):
 
 
 # ---- scores from the critics ---------------------------------------------------------------
-def variance_scores(cfg: TrainConfig, critique, glob):
-    """ZACL's score of states with global inputs ``glob`` (..., global_dim): the ensemble's
-    value variance per team (or relative to the return scale), combined over teams."""
+#: the most stored states the score signal (``buffer/score_dv_corr``, a diagnostic) is
+#: measured on: a larger buffer is subsampled, every k-th slot
+SIGNAL_STATES = 2048
+
+
+def team_values(critique, glob):
+    """Per team the de-normalised ensemble values (m, ...) of global states ``glob``."""
+    return [critique.values(i, glob) for i in range(2)]
+
+
+def scores_from_values(cfg: TrainConfig, critique, values):
+    """ZACL's score from :func:`team_values`: the ensemble's value variance per team (or
+    relative to the return scale), combined over teams."""
     per_team = []
     for i in range(2):
-        values = critique.values(i, glob)
         if cfg.score_norm == "relative":
-            per_team.append(cscores.relative_variance(values, critique.return_var(i)))
+            per_team.append(cscores.relative_variance(values[i], critique.return_var(i)))
         else:
-            per_team.append(cscores.ensemble_variance(values))
+            per_team.append(cscores.ensemble_variance(values[i]))
     return cscores.combine_teams(jnp.stack(per_team), cfg.score_team)
 
 
-def _mean_values(critique, glob):
-    """Per team the de-normalised ensemble-mean value of ``glob`` (2, ...)."""
-    return jnp.stack([critique.values(i, glob).mean(0) for i in range(2)])
+def variance_scores(cfg: TrainConfig, critique, glob):
+    """ZACL's score of states with global inputs ``glob`` (..., global_dim): the ensemble's
+    value variance per team (or relative to the return scale), combined over teams."""
+    return scores_from_values(cfg, critique, team_values(critique, glob))
 
 
-def score_signal(cfg: TrainConfig, critique, glob, valid):
+def signal_slots(capacity: int):
+    """The buffer slots :func:`score_signal` is measured on: all of them up to
+    :data:`SIGNAL_STATES`, else every k-th (slots are kept in order of score, so that is a
+    sample spread over the scores)."""
+    return jnp.arange(0, capacity, -(-capacity // SIGNAL_STATES))
+
+
+def score_signal(cfg: TrainConfig, critique, glob, valid, values=None):
     """How well the score before an update predicts where the update moves the value: the
     rank correlation, over the ``valid`` states, of w(s) under the critics before the update
     (``critique.before``) with |V_new(s) - V_old(s)| (ensemble means, combined over teams
-    like the score)."""
+    like the score). ``values``: the new critics' :func:`team_values` of ``glob``, where
+    the caller has them already."""
     old = critique.before
-    w = variance_scores(cfg, old, glob)
-    dv = cscores.combine_teams(jnp.abs(_mean_values(critique, glob) - _mean_values(old, glob)),
+    values = team_values(critique, glob) if values is None else values
+    old_values = team_values(old, glob)
+    w = scores_from_values(cfg, old, old_values)
+    dv = cscores.combine_teams(jnp.abs(jnp.stack([v.mean(0) for v in values])
+                                       - jnp.stack([v.mean(0) for v in old_values])),
                                cfg.score_team)
     return cscores.rank_correlation(w, dv, valid)
 
@@ -169,15 +190,20 @@ class BufferCurriculum(Curriculum):
         cfg, env = self.cfg, self.env
         vglob = jax.vmap(env.global_state)
         signal = None
-        if critique.before is not None and cfg.score == "variance" and cfg.ensemble > 1:
-            signal = score_signal(cfg, critique, vglob(buf.states), buf.valid)
+        if cfg.score == "variance":
+            # the new critics' values of the stored states, for rescoring and the signal
+            stored = vglob(buf.states)
+            values = team_values(critique, stored)
+            if critique.before is not None and cfg.ensemble > 1:
+                sl = signal_slots(buf.capacity)
+                signal = score_signal(cfg, critique, stored[sl], buf.valid[sl],
+                                      [v[:, sl] for v in values])
         cand_states = jax.vmap(env.episode_start)(_flat(visited))
         n = jax.tree.leaves(cand_states)[0].shape[0]  # T * B (all devices' envs)
         cand_vecs = jax.vmap(env.state_vector)(cand_states)
         k_ins, k_def = jax.random.split(key)
         if cfg.score == "variance":
-            buf = cbuf.rescore(buf, variance_scores(cfg, critique, vglob(buf.states)),
-                               cfg.rescore)
+            buf = cbuf.rescore(buf, scores_from_values(cfg, critique, values), cfg.rescore)
             cand_scores = lambda states: variance_scores(cfg, critique, vglob(states))  # noqa: E731
         else:  # TD / GAE scores are properties of a trajectory: stored scores stay stale
             cand_scores = cscores.combine_teams(jnp.stack(critique.errors),

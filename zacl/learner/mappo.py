@@ -576,12 +576,35 @@ class Learner:
         """``tree`` averaged over the data-parallel axis (itself on one device)."""
         return tree if self.axis is None else jax.lax.pmean(tree, self.axis)
 
+    def _spread(self, values):
+        """``values(i, glob)`` with the states shared out over the data-parallel devices:
+        each device evaluates its share of ``glob``'s leading axis and the shares are
+        gathered, so every device gets all the values for a 1/D of the work. Only for states
+        that are the same on every device (the curriculum's: its stored states and every
+        device's gathered rollout); a leading axis that does not split evenly, or a batch
+        too small to gain, is evaluated whole. The identity on one device."""
+        if self.axis is None:
+            return values
+        d = jax.lax.axis_size(self.axis)
+
+        def spread(i, glob):
+            n = glob.shape[0] if glob.ndim == 2 else 0
+            if n % d or n < 64 * d:
+                return values(i, glob)
+            share = n // d
+            mine = jax.lax.dynamic_slice_in_dim(glob, jax.lax.axis_index(self.axis) * share,
+                                                share)
+            return jax.lax.all_gather(values(i, mine), self.axis, axis=1, tiled=True)
+
+        return spread
+
     def critique(self, ts: TrainState, errors=None, before: TrainState | None = None):
         """The critics of ``ts`` as a :class:`Critique`, with the ``errors`` that
         :meth:`update` returned and, from ``before`` (the state before the update), the
         critics that the update started from."""
         return Critique(
-            values=lambda i, glob: self._team_values(ts.critic_params[i], ts.vnorm[i], glob),
+            values=self._spread(
+                lambda i, glob: self._team_values(ts.critic_params[i], ts.vnorm[i], glob)),
             return_var=lambda i: ts.vnorm[i].stats()[1],
             errors=errors or None,
             before=None if before is None else self.critique(before))
