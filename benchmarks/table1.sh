@@ -11,6 +11,8 @@
 #                                            # (methods not finished yet are trained here)
 #   TABLE1_ARGS="--steps 2e6 --seeds 3" TABLE1_OUT=/work/runs/table1-2M \
 #     bash benchmarks/table1.sh                # another budget (and another directory)
+#   TABLE1_ARGS="--env predator-prey-sacl --steps 3e6 --seeds 3" \
+#     TABLE1_OUT=/work/runs/table1-sacl bash benchmarks/table1.sh   # SACL's layout
 #   TABLE1_LANE1=... TABLE1_LANE2=...          # other methods per lane (comma-separated)
 #
 # Lanes (balanced by best-response steps, which are over 90% of the cost; FSP and PFSP are

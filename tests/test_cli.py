@@ -206,6 +206,13 @@ def zacl(*args, timeout=120, **kw):
     return r.returncode, r.stdout, r.stderr
 
 
+def test_table1_cli_checks_the_env_first(capsys, tmp_path):
+    code, _, err = run_cli(["table1", "--env", "predator-pray", "--out", str(tmp_path / "t")],
+                           capsys)
+    assert code == 2 and "--env: unknown 'predator-pray'" in err
+    assert not (tmp_path / "t").exists()
+
+
 def test_table1_refuses_a_short_psro_budget_before_any_training(tmp_path):
     import time
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import jax
 import numpy as np
@@ -371,6 +372,64 @@ def test_table1_never_reuses_a_run_made_for_another_budget(algo, made_for, asked
     with pytest.raises(ConfigError, match=f"trained for {made_for:,} env steps per seed, not "
                                           f"{asked:,}"):
         _plan_training(TrainConfig.for_env("predator-prey", algo), 1, asked, d)
+
+
+def _config_only_run_dir(path, env, algo, seeds, steps, sets=()):
+    """A run directory holding only the config.json that ``zacl train`` writes first."""
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.train import Run
+
+    run = Run(apply_overrides(TrainConfig.for_env(env, algo), list(sets)), seeds, steps, path)
+    os.makedirs(path)
+    with open(os.path.join(path, "config.json"), "w") as f:
+        json.dump(run.config_record(), f)
+
+
+@pytest.mark.parametrize("made, asked, why", [
+    (("predator-prey-sacl", 1, ()), ("predator-prey", 1, ()),
+     "env predator-prey-sacl, not predator-prey"),
+    (("predator-prey", 2, ()), ("predator-prey", 1, ()), "2 seed(s), not 1"),
+    (("predator-prey", 1, ("p_exp=0.5",)), ("predator-prey", 1, ()), "other settings"),
+])
+def test_table1_never_reuses_a_run_made_with_another_env_seeds_or_settings(made, asked, why,
+                                                                           tmp_path):
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.experiments.table1 import _plan_training
+
+    d = str(tmp_path / "zacl")
+    _config_only_run_dir(d, made[0], "zacl", made[1], 96_000, made[2])
+    cfg = apply_overrides(TrainConfig.for_env(asked[0], "zacl"), list(asked[2]))
+    with pytest.raises(ConfigError, match=re.escape(f"trained with {why}")):
+        _plan_training(cfg, asked[1], 96_000, d)
+    # the same options find it (a config without a checkpoint: resumed, i.e. trained anew)
+    same = apply_overrides(TrainConfig.for_env(made[0], "zacl"), list(made[2]))
+    state, _, run = _plan_training(same, made[1], 96_000, d)
+    assert state == "resume" and run.cfg.env == made[0]
+
+
+def test_table1_on_another_env_shows_no_paper_numbers(tmp_path, monkeypatch):
+    from zacl.experiments.table1 import METHODS, _preflight, _write
+    from zacl.viz import plots
+
+    monkeypatch.setattr(plots, "plot_runs", lambda *a, **k: None)  # no runs trained here
+
+    plans = {env: _preflight(str(tmp_path / env), METHODS[:2], env, "prey", 20_000, 1, 2.0,
+                             1, None) for env in ("predator-prey", "predator-prey-sacl")}
+    assert plans["predator-prey"][0]["paper"] == 96.1  # ZACL's in the paper's Table 1
+    assert all(p["paper"] is None and p["paper_std"] is None
+               for p in plans["predator-prey-sacl"])
+    assert not (tmp_path / "predator-prey-sacl").exists()  # checked, nothing written
+    row = {"key": "zacl", "method": "ZACL", "primary": True, "frozen_policy": "latest",
+           "mean": 100.0, "ci": [90.0, 110.0], "samples": 20_000, "br_samples": 40_000,
+           "still_improving": 0, "br_seeds": 1, "paper": None, "paper_std": None,
+           "per_seed": [100.0]}
+    for env, says in (("predator-prey-sacl", "The paper has no numbers for predator-prey-sacl."),
+                      ("predator-prey", "Paper: 15M samples")):
+        out = tmp_path / f"md-{env}"
+        out.mkdir()
+        _write(str(out), {"env": env, "team": "prey", "steps": 20_000, "br_mult": 2.0,
+                          "br_seeds": 1, "seeds": 1, "rows": [row]})
+        assert says in (out / "table1.md").read_text()
 
 
 def test_table1_refuses_bad_best_response_options_before_training(tmp_path):

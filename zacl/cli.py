@@ -304,16 +304,22 @@ def build_parser() -> argparse.ArgumentParser:
     tb = sub.add_parser(
         "table1", help="the paper's Table 1: train every method, measure the prey's "
         "exploitability", formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Train ZACL, self-play, FSP, PFSP, R-NaD, PSRO and PSRO-3x on "
-        "predator-prey (seeds vmapped), freeze each prey (FSP and PFSP both as their latest "
-        "policy and as their pool's mixture), train --br-seeds MAPPO best responses against "
-        "it for --br-mult times the method's own training samples, and write DIR/table1.md "
-        "(strongest best response per seed, mean and 95% bootstrap interval, ZACL against "
-        "every method), DIR/table1.json, DIR/table1.png and DIR/curves.png. Running the same "
-        "command again resumes where it stopped.",
+        description="Train ZACL, self-play, FSP, PFSP, R-NaD, PSRO and PSRO-3x on predator-prey "
+        "or --env (seeds vmapped), freeze each prey (FSP and PFSP both as their "
+        "latest policy and as their pool's mixture), train --br-seeds MAPPO best "
+        "responses against it for --br-mult times the method's own training samples, "
+        "and write DIR/table1.md (strongest best response per seed, mean and 95% "
+        "bootstrap interval, ZACL against every method), DIR/table1.json, "
+        "DIR/table1.png and DIR/curves.png. Running the same command again resumes "
+        "where it stopped.",
         epilog="examples:\n  zacl table1 --out runs/table1                 # 1M steps x 3 "
         "seeds per method, 3 BRs at 2x\n  zacl table1 --paper-budget --out runs/table1-15M  "
-        "# 15M steps x 3 seeds (PSRO-3x 45M)")
+        "# 15M steps x 3 seeds (PSRO-3x 45M)\n  zacl table1 --env predator-prey-sacl --steps 3e6 "
+        "--out runs/table1-sacl  # SACL's layout")
+    tb.add_argument("--env", default="predator-prey", metavar="ENV",
+                    help="an env with predator and prey teams: predator-prey (the paper's, "
+                    "the default) or predator-prey-sacl; the paper's numbers are shown for "
+                    "predator-prey only")
     tb.add_argument("--steps", type=_steps, default=None, metavar="N",
                     help="training env steps per method and seed (default 1e6; PSRO-3x gets 3N)")
     tb.add_argument("--br-mult", type=float, default=2.0, metavar="X",
@@ -619,11 +625,16 @@ def _table1(args) -> int:
         bad = [m for m in methods if m not in known]
         if bad:
             return _fail(prog, f"--methods: unknown {', '.join(bad)} (known: {', '.join(known)})")
+    from zacl.envs import registered
+
+    if args.env not in registered():
+        return _fail(prog, f"--env: unknown {args.env!r} (known: {', '.join(registered())})")
+
     def run():
         validate(apply_overrides(TrainConfig(), args.set))
         table1(args.out, steps=steps, seeds=seeds, br_mult=args.br_mult,
                br_max_mult=args.br_max_mult, br_seeds=args.br_seeds, methods=methods,
-               overrides=args.set, progress=not args.no_progress)
+               overrides=args.set, env=args.env, progress=not args.no_progress)
 
     return _experiment(prog, args.out, run, lambda: format_table(args.out),
                        "table1.md, table1.json, table1.png, curves.png")

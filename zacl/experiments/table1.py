@@ -42,7 +42,14 @@ import json
 import os
 import time
 
-from zacl.config import SCHEMES, ConfigError, TrainConfig, apply_overrides, validate
+from zacl.config import (
+    SCHEMES,
+    ConfigError,
+    TrainConfig,
+    apply_overrides,
+    same_settings,
+    validate,
+)
 from zacl.experiments.responses import (
     DEFAULT_BR_MAX_MULT,
     best_response,
@@ -66,13 +73,16 @@ METHODS = (
 )
 DEFAULT_STEPS = 1_000_000
 PAPER_STEPS = 15_000_000
+#: the env of the paper's Table 1; on any other the paper's numbers are not shown
+PAPER_ENV = "predator-prey"
 
 
 def _plan_training(cfg, seeds, steps, out):
     """What training ``out`` needs, built (and so checked) without writing anything:
     ``("kept", summary, run)`` for a run finished at this budget, ``("resume", None, run)``
     or ``("new", None, run)``. A run made for another budget is refused (PSRO: any other;
-    the others: a larger one), never silently reused."""
+    the others: a larger one), and so is one made with another env, seed count or settings:
+    never silently reused."""
     from zacl.train import CONFIG_FILE, SUMMARY_FILE, Run, load_run
 
     if os.path.isfile(os.path.join(out, CONFIG_FILE)):
@@ -84,13 +94,21 @@ def _plan_training(cfg, seeds, steps, out):
             raise ConfigError("--steps", f"{out} was trained for {made_for:,} env steps per "
                               f"seed, not {steps:,} ({why}); use the same --steps or another "
                               "--out")
+        have = load_run(out, steps)
+        want = Run(cfg, seeds, steps, out).cfg
+        if have.seeds != seeds or not same_settings(have.cfg, want):
+            what = (f"{have.seeds} seed(s), not {seeds}" if have.seeds != seeds else
+                    f"env {have.cfg.env}, not {want.env}" if have.cfg.env != want.env else
+                    "other settings")
+            raise ConfigError("--set", f"{out} was trained with {what}; use the options it "
+                              "was made with (--env, --seeds, --set) or another --out")
         summary = None
         if os.path.isfile(os.path.join(out, SUMMARY_FILE)):
             with open(os.path.join(out, SUMMARY_FILE)) as f:
                 summary = json.load(f)
         if summary is not None and made_for == steps:
             return "kept", summary, load_run(out)
-        return "resume", None, load_run(out, steps)
+        return "resume", None, have
     try:
         return "new", None, Run(cfg, seeds, steps, out)
     except (TypeError, ValueError) as e:
@@ -139,6 +157,8 @@ def _preflight(out, chosen, env, team, steps, seeds, br_mult, br_seeds, override
             raise ConfigError(e.option, f"method {key}: {msg}") from None
         except RunDirError as e:
             raise RunDirError(f"method {key}: {e}") from None
+        if env != PAPER_ENV:
+            paper = paper_std = None  # the paper's numbers are for its predator-prey
         plans.append({"key": key, "label": label, "algo": algo, "mult": mult, "paper": paper,
                       "paper_std": paper_std, "policies": policies, "run_dir": run_dir,
                       "state": state, "summary": summary, "run": run})
@@ -272,7 +292,9 @@ def _write(out: str, result: dict) -> None:
         f"and best response; lower is better. Training: {result['steps']:,} env steps per "
         "seed (PSRO-3x: 3x). One sample = one joint step of one environment; PSRO's "
         "payoff-estimation steps are included in its samples. Ranks are over each method's "
-        "own output (the first row of a method). Paper: 15M samples, 3 seeds, mean (std).",
+        "own output (the first row of a method). " + (
+            "Paper: 15M samples, 3 seeds, mean (std)." if result["env"] == PAPER_ENV else
+            f"The paper has no numbers for {result['env']}."),
         "",
         "| method | frozen policy | ours: mean [95% CI] | rank | paper | paper rank | samples "
         "| BR steps | BRs still improving |",
@@ -303,7 +325,9 @@ def _write(out: str, result: dict) -> None:
 
         plot_table1([{"method": r["method"], "mean": r["mean"], "ci": r["ci"],
                       "paper": r["paper"], "samples": r["samples"]} for r in rows],
-                    os.path.join(out, "table1.png"))
+                    os.path.join(out, "table1.png"),
+                    title=f"Exploitability of the {result['team']}, {result['env']} (lower is "
+                    "better)")
         plot_runs([os.path.join(out, k) for k in dict.fromkeys(r["key"] for r in rows)],
                   os.path.join(out, "curves.png"),
                   labels=[r["method"] for r in rows if r["primary"]])
@@ -316,4 +340,4 @@ def format_table(out: str) -> str:
         return f.read()
 
 
-__all__ = ["DEFAULT_STEPS", "METHODS", "PAPER_STEPS", "format_table", "table1"]
+__all__ = ["DEFAULT_STEPS", "METHODS", "PAPER_ENV", "PAPER_STEPS", "format_table", "table1"]

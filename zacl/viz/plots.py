@@ -541,7 +541,7 @@ def plot_table1(rows: Sequence[dict], out_png: str,
                         ha="center", va="bottom", fontsize=8, xytext=(0, 2),
                         textcoords="offset points")
     for i, p in enumerate(paper):
-        if p is None:
+        if p is None and have:  # (none at all: an env the paper has no table for)
             ax.annotate("no paper\nnumber", (x[i] + width / 2, 0.02),
                         xycoords=("data", "axes fraction"), ha="center", va="bottom",
                         fontsize=8, color="0.35", annotation_clip=False)
