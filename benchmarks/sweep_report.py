@@ -18,10 +18,24 @@ import os
 import sys
 
 from zacl.experiments.compare import collect, parse_method, pick_setting
-from zacl.experiments.responses import difference
+from zacl.experiments.responses import difference, trained_on_text
 from zacl.experiments.stats import p_text
 
 FAMILIES = ("zacl", "rnad", "fsp", "pfsp", "psro")
+
+
+def default_values(out: str, default: str, knobs: list[str]) -> str:
+    """``(default: k=v, ...)``: the knobs' values the default setting was trained with, read
+    from its snapshot's config (so the row keeps its meaning after a default changes);
+    ``(default)`` where no snapshot config is at hand (e.g. records restored from results/)."""
+    import glob
+
+    for path in sorted(glob.glob(os.path.join(out, default, "at-*", "config.json"))):
+        with open(path) as f:
+            cfg = json.load(f).get("config", {})
+        if all(k in cfg for k in knobs):
+            return "(default: " + ", ".join(f"{k}={cfg[k]}" for k in knobs) + ")"
+    return "(default)"
 
 
 def family_table(out: str) -> list[str]:
@@ -31,10 +45,11 @@ def family_table(out: str) -> list[str]:
     rows = {r["method"]: r for r in result["rows"] if r["steps"] == max(
         q["steps"] for q in result["rows"])} if result["rows"] else {}
     default = names[0][0]
+    knobs = list(dict.fromkeys(o.split("=")[0] for _, _, over in names for o in over))
     lines = []
     for name, _algo, over in names:
         r = rows.get(name)
-        setting = ", ".join(over) or "(default)"
+        setting = ", ".join(over) or default_values(out, default, knobs)
         if r is None:
             lines.append(f"| {name} | {setting} | not measured yet | | | |")
             continue
@@ -62,7 +77,8 @@ def main(argv: list[str]) -> int:
         with open(os.path.join(out, "compare-spec.json")) as f:
             spec = json.load(f)
         print(f"{spec['seeds']} seeds x {spec['steps']:,} steps; {spec['br_seeds']} best "
-              f"responses per run at {spec['br_mult']:g}x its budget.\n")
+              f"responses per run at {spec['br_mult']:g}x its budget"
+              f"{trained_on_text(spec)}.\n")
         print("| setting | overrides | exploitability [95% CI] | BRs | still improving | "
               "minus default [95% CI] |")
         print("|---|---|---|---|---|---|")
