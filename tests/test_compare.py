@@ -600,3 +600,23 @@ def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp
     assert not any("training" in m or "best response" in m for m in logged)
     assert third["rows"] == first["rows"]
     assert os.path.isfile(runs / "c" / "compare.png")
+
+
+@pytest.mark.parametrize("population, groups", [(2, 2), (3, 4), (5, 5)])
+def test_a_best_response_to_any_psro_population_gets_groups_that_divide_its_envs(population,
+                                                                                   groups):
+    """A PSRO population of 2 froze 3 slots, and min(groups 5, 3 slots) = 3 groups does not
+    divide 100 envs: the sweep's best response failed after training. The response now takes
+    the largest divisor of its envs up to that (the populations that worked keep theirs)."""
+    from zacl.config import TrainConfig, apply_overrides
+    from zacl.evaluation.exploit import br_config, frozen_capacity
+    from zacl.train import Run
+
+    src = apply_overrides(TrainConfig.for_env("predator-prey", "psro"),
+                          [f"psro_population={population}"])
+    run = Run(src, 1, 1_008_000, "")
+    cap = frozen_capacity(run.trainer, 1, "mixture")
+    cfg = br_config(src, cap)
+    assert cfg.groups == groups and cfg.num_envs % cfg.groups == 0
+    assert br_config(src, cap, ["groups=1"]).groups == 1  # an explicit --set still rules
+    Run(cfg, 1, 2_016_000, "", frozen=(1, cap))  # builds: the config is usable
