@@ -620,3 +620,13 @@ def test_a_best_response_to_any_psro_population_gets_groups_that_divide_its_envs
     assert cfg.groups == groups and cfg.num_envs % cfg.groups == 0
     assert br_config(src, cap, ["groups=1"]).groups == 1  # an explicit --set still rules
     Run(cfg, 1, 2_016_000, "", frozen=(1, cap))  # builds: the config is usable
+
+
+def test_compare_checks_the_best_responses_config_before_training(tmp_path):
+    """A best-response option that cannot work fails before any training, naming the
+    method, and leaves the directory untouched."""
+    out = tmp_path / "c"
+    with pytest.raises(ConfigError, match="method psro's best responses: .*groups"):
+        cmp.compare(str(out), methods=["psro"], steps=200_000, seeds=2, points=1,
+                    br_overrides=["groups=3"], progress=False, log=lambda *a: None)
+    assert not out.exists()

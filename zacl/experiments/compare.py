@@ -82,9 +82,12 @@ def budget_points(steps: int, points: int, steps_per_iteration: int) -> list[int
 
 
 def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team,
-          br_max_mult=None):
-    """Validate everything up front (nothing is trained before every check passed)."""
+          br_max_mult=None, br_overrides=()):
+    """Validate everything up front (nothing is trained before every check passed), the
+    best responses' configs included."""
     from zacl.envs import make
+    from zacl.evaluation.exploit import br_config, frozen_capacity
+    from zacl.train import Run
 
     if seeds < 2:
         raise ConfigError("--seeds", "a comparison needs >= 2 seeds per method (3 or more "
@@ -110,8 +113,18 @@ def _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team
         cfg = apply_overrides(TrainConfig.for_env(env, algo), list(overrides) + own)
         validate(cfg)
         spi = cfg.num_envs * (cfg.rollout_len or make(env, **cfg.env_kwargs).horizon)
+        pts = budget_points(steps, points, spi)
+        run = Run(cfg, seeds, pts[-1], "")
+        try:  # the best responses' config and learner, as respond() will build them
+            f = run.env.team_names.index(team)
+            cap = frozen_capacity(run.trainer, f, "auto")
+            Run(br_config(run.cfg, cap, list(br_overrides)), seeds,
+                int(round(br_mult * pts[-1])), "", frozen=(f, cap))
+        except ConfigError as e:
+            msg = str(e)[len(e.option) + 2:]
+            raise ConfigError(e.option, f"method {name}'s best responses: {msg}") from None
         plan.append({"name": name, "algo": algo, "cfg": cfg, "overrides": own,
-                     "points": budget_points(steps, points, spi)})
+                     "points": pts})
     return plan
 
 
@@ -272,7 +285,7 @@ def compare(out: str, env: str = "predator-prey", methods=("zacl", "mappo"),
     at ``br_mult`` times the snapshot's budget trains on, its budget doubled each time, up
     to this multiple (:func:`zacl.experiments.responses.best_response`)."""
     plan = _plan(env, methods, steps, seeds, points, br_mult, br_seeds, overrides, team,
-                 br_max_mult)
+                 br_max_mult, br_overrides)
     from zacl.rundir import RunLock
 
     with RunLock(out):  # one process on a comparison at a time
