@@ -220,9 +220,10 @@ def test_table1_refuses_a_short_psro_budget_before_any_training(tmp_path):
     t0 = time.perf_counter()
     code, _, err = zacl("table1", "--steps", "6e4", "--seeds", "1", "--out", str(out))
     assert code == 2
-    assert err == ("zacl table1: error: --steps: method psro: psro with psro_population = 3 "
-                   "needs at least 96,000 env steps (3 training iterations of 8,000 steps plus "
-                   "3^2 x 100 payoff episodes), got 60,000\n")
+    # (predator-prey's PSRO population is 5, the tuning sweep's choice)
+    assert err == ("zacl table1: error: --steps: method psro: psro with psro_population = 5 "
+                   "needs at least 240,000 env steps (5 training iterations of 8,000 steps plus "
+                   "5^2 x 100 payoff episodes), got 60,000\n")
     assert not out.exists()  # not one of the five runs before it was trained or created
     assert time.perf_counter() - t0 < 60
 
@@ -264,12 +265,12 @@ def test_table1_checks_the_team_and_the_best_responses_first(monkeypatch, tmp_pa
     real = exploit.br_config
     monkeypatch.setattr(exploit, "br_config", refuse)
     with pytest.raises(ConfigError, match="--set groups: method psro: refused"):
-        table1(str(out), steps=200_000, seeds=1, progress=False, log=lambda _: None)
+        table1(str(out), steps=400_000, seeds=1, progress=False, log=lambda _: None)
     assert not out.exists()
     # every method's best response was configured, PSRO's against its whole population
     # (FSP and PFSP both as their pool's mixture, 20 snapshots, and as their latest policy)
     assert calls == [("zacl", 1), ("selfplay", 1), ("fsp", 20), ("fsp", 1), ("pfsp", 1),
-                     ("pfsp", 20), ("rnad", 1), ("psro", 4)]
+                     ("pfsp", 20), ("rnad", 1), ("psro", 6)]  # population 5 + the initial policy
 
 
 def test_out_hints_lead_somewhere(tiny_run, capsys, tmp_path):

@@ -493,6 +493,12 @@ def test_a_sweep_changes_a_default_only_beyond_noise():
     res = _sweep_result({"default": [100.0, 60.0, 101.0], "b": [80.0, 81.0, 79.0]})
     pick, why = cmp.pick_setting(res, "default")
     assert pick == "default" and "tied" in why
+    # the lowest is tied (a wide interval), another is better beyond noise: that one (the
+    # PSRO sweep: population 2 lowest but tied, 5 better than the default 3)
+    res = _sweep_result({"default": [100.0, 102.0, 101.0], "wide": [40.0, 100.5, 60.0],
+                         "b": [80.0, 81.0, 79.0]})
+    pick, why = cmp.pick_setting(res, "default")
+    assert pick == "b" and "wide is lower by mean but tied" in why
     # the default lowest; and best responses still missing: provisional
     res = _sweep_result({"default": [70.0, 71.0, 72.0], "b": [80.0, 81.0, 79.0]}, done=2)
     pick, why = cmp.pick_setting(res, "default")
@@ -627,6 +633,6 @@ def test_compare_checks_the_best_responses_config_before_training(tmp_path):
     method, and leaves the directory untouched."""
     out = tmp_path / "c"
     with pytest.raises(ConfigError, match="method psro's best responses: .*groups"):
-        cmp.compare(str(out), methods=["psro"], steps=200_000, seeds=2, points=1,
+        cmp.compare(str(out), methods=["psro"], steps=400_000, seeds=2, points=1,
                     br_overrides=["groups=3"], progress=False, log=lambda *a: None)
     assert not out.exists()

@@ -96,6 +96,10 @@ class PredatorPrey(TeamEnv):
     #: trained for 2M steps these reach a 33% higher return in the same 4M steps than the
     #: training defaults (282 against 212; benchmarks/br_tuning.py, docs/zerosum.md)
     br_defaults = {"minibatches": 16, "lr": 1e-3}
+    #: training defaults of one algo on this env (TrainConfig.for_env): PSRO's population
+    #: chosen by the tuning sweep (benchmarks/sweeps.sh, docs/zerosum.md: 5 beat 3 beyond
+    #: noise at 3 seeds x 1M steps)
+    config_defaults = {"algo:psro": {"psro_population": 5}}
 
     def __init__(self, name: str = "predator-prey", **kwargs):
         cfg = PredatorPreyConfig(**_typed_kwargs(kwargs))

@@ -420,10 +420,10 @@ def _pairs(rows):
 
 def pick_setting(result: dict, default: str) -> tuple[str, str]:
     """A tuning sweep's choice from a comparison ``result`` whose methods are settings of
-    one method: ``(setting, why)``. At the last point, the setting with the lowest
-    strongest-best-response exploitability replaces ``default`` only when it is better
-    beyond noise (``stats.verdict``: the two 95% intervals apart; a tie is no evidence for
-    a change);
+    one method: ``(setting, why)``. At the last point, the lowest (by strongest-best-response
+    exploitability) of the settings better than ``default`` beyond noise replaces it
+    (``stats.verdict``: the two 95% intervals apart; a tie is no evidence for a change), so
+    a setting lower by mean but tied does not block one that is better beyond noise;
     ``why`` says "provisional" while best responses are still missing."""
     rows = result["rows"]
     if not rows:
@@ -439,9 +439,17 @@ def pick_setting(result: dict, default: str) -> tuple[str, str]:
     best = min(at.values(), key=lambda r: r["max_mean"])
     if best["method"] == default:
         return default, "the default is lowest" + note
-    d = difference(best["max_br"], at[default]["max_br"], (best["method"], default))
-    if d is not None and d["verdict"] == f"{best['method']} better":
+    better = []  # the settings better than the default beyond noise, lowest first
+    for r in sorted(at.values(), key=lambda r: r["max_mean"]):
+        d = None if r["method"] == default else difference(
+            r["max_br"], at[default]["max_br"], (r["method"], default))
+        if d is not None and d["verdict"] == f"{r['method']} better":
+            better.append(r["method"])
+    if better and better[0] == best["method"]:
         return best["method"], "lower than the default beyond noise" + note
+    if better:
+        return better[0], (f"better than the default beyond noise; {best['method']} is "
+                           "lower by mean but tied with the default" + note)
     return default, f"{best['method']} is lowest but tied with the default" + note
 
 
