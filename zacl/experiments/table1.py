@@ -106,9 +106,8 @@ def _plan_training(cfg, seeds, steps, out):
         if os.path.isfile(os.path.join(out, SUMMARY_FILE)):
             with open(os.path.join(out, SUMMARY_FILE)) as f:
                 summary = json.load(f)
-        if summary is not None and made_for == steps:
-            return "kept", summary, load_run(out)
-        return "resume", None, have
+        return ("kept", summary, have) if summary is not None and made_for == steps else \
+            ("resume", None, have)
     try:
         return "new", None, Run(cfg, seeds, steps, out)
     except (TypeError, ValueError) as e:
