@@ -11,7 +11,13 @@ that carry its results:
 - every finished best response's record (``METHOD/at-STEPS/br-R/exploit.json``;
   ``zacl table1``'s ``METHOD/br-POLICY-R/exploit.json``);
 - per method, the training curve of its last snapshot (``METHOD/at-STEPS/metrics.jsonl``;
-  ``zacl table1``'s ``METHOD/metrics.jsonl``).
+  ``zacl table1``'s ``METHOD/metrics.jsonl``);
+- for ``zacl table1`` only, what every training run and best response needs to resume or
+  to count as finished (``config.json``, ``checkpoint.npz``, ``metrics.jsonl``,
+  ``summary.json`` of ``METHOD/`` and ``METHOD/br-POLICY-R/``, once it has a checkpoint).
+  At the paper's budget training is hours of both cores and a best response up to an
+  hour, so a new machine continues every run where the last one stopped instead of
+  training it again (a few MB per run; see results/README.md).
 
 ``save`` first renders each comparison's reports again from its best-response records with
 this checkout's code (the long experiments run from a fixed older checkout, whose reports
@@ -39,9 +45,12 @@ import sys
 
 from zacl.evaluation.exploit import EXPLOIT_FILE
 from zacl.experiments.responses import RESTORED_FILE
+from zacl.train import CKPT_FILE, CONFIG_FILE, METRICS_FILE, SUMMARY_FILE
 
 REPORT_EXT = (".json", ".md", ".png")
 TABLE1_FILE = "table1.json"
+#: what a ``zacl table1`` run or best response needs to resume (or to count as finished)
+RUN_STATE_FILES = (CONFIG_FILE, CKPT_FILE, METRICS_FILE, SUMMARY_FILE)
 
 
 def kept_files(comparison: str) -> list[str]:
@@ -63,8 +72,11 @@ def kept_files(comparison: str) -> list[str]:
                 path = os.path.join(mdir, br, EXPLOIT_FILE)
                 if br.startswith("br-") and os.path.isfile(path) and _with_settings(path):
                     out.append(os.path.join(method, br, EXPLOIT_FILE))
+                if br.startswith("br-"):
+                    out += _run_state(comparison, os.path.join(method, br))
             if os.path.isfile(os.path.join(mdir, "metrics.jsonl")):
                 out.append(os.path.join(method, "metrics.jsonl"))
+            out += _run_state(comparison, method)
             continue
         snaps = sorted((int(d[3:]), d) for d in os.listdir(mdir)
                        if d.startswith("at-") and d[3:].isdigit())
@@ -77,7 +89,19 @@ def kept_files(comparison: str) -> list[str]:
                                                                          "metrics.jsonl"))]
         if with_curve:
             out.append(os.path.join(method, with_curve[-1], "metrics.jsonl"))
-    return out
+    return list(dict.fromkeys(out))  # a table1 run's curve is part of its state too
+
+
+def _run_state(comparison: str, rel: str) -> list[str]:
+    """The files that let the run (or best response) in ``comparison/rel`` resume where it
+    stopped, relative to ``comparison``: its config, checkpoint and summary, or nothing
+    when it has no checkpoint yet. Kept for ``zacl table1`` only, where training at the
+    paper's budget is hours of work that a new machine would otherwise do again."""
+    d = os.path.join(comparison, rel)
+    if not os.path.isfile(os.path.join(d, CKPT_FILE)) or \
+            not os.path.isfile(os.path.join(d, CONFIG_FILE)):
+        return []
+    return [os.path.join(rel, n) for n in RUN_STATE_FILES if os.path.isfile(os.path.join(d, n))]
 
 
 def _with_settings(path: str) -> bool:

@@ -517,10 +517,12 @@ def _keep_results():
     return keep
 
 
-def test_a_kept_table1_resumes_on_a_new_machine_without_its_best_responses_again(tmp_path):
-    """keep_results keeps zacl table1's records too (METHOD/br-POLICY-R), skips the merged
-    table's links into a lane's directory (benchmarks/table1.sh), and a restored table
-    trains its methods again but none of their best responses."""
+def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path):
+    """keep_results keeps zacl table1's records (METHOD/br-POLICY-R) and what its runs need to
+    resume (config, checkpoint, curve, summary), skips the merged table's links into a
+    lane's directory (benchmarks/table1.sh), and a restored table trains nothing again: not
+    its methods, not their finished best responses; an interrupted best response continues
+    from its kept checkpoint."""
     import shutil
 
     from zacl.experiments.table1 import table1
@@ -542,13 +544,22 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_its_best_responses_again
     assert "t-lane1/selfplay/br-latest-1/exploit.json" in rel
     assert "t-lane1/selfplay/metrics.jsonl" in rel and "t-lane1/table1.md" in rel
     assert not any(r.startswith("t/selfplay") for r in rel)  # the link is not copied
-    assert not any(r.endswith(".npz") for r in rel)
+    for d in ("t-lane1/selfplay", "t-lane1/selfplay/br-latest-0"):
+        for f in ("config.json", "checkpoint.npz", "metrics.jsonl", "summary.json"):
+            assert f"{d}/{f}" in rel, (d, f)
+    assert len(rel) == len(set(rel))
     shutil.rmtree(runs)
     assert keep.restore(str(runs), str(kept), log=lambda *a: None) > 0
+    # best response 1 as if the machine had stopped before it finished: its checkpoint only
+    br1 = runs / "t-lane1" / "selfplay" / "br-latest-1"
+    for f in ("exploit.json", "summary.json", "restored"):
+        os.unlink(br1 / f)
     logged = []
     again = table1(str(runs / "t-lane1"), **kw, log=logged.append)
-    assert any("training selfplay" in m for m in logged)  # trained again (deterministic)
-    assert not any(map(trained_br, logged)), logged
+    assert any("already trained, kept" in m for m in logged), logged  # not trained again
+    resumed = [m for m in logged if trained_br(m)]
+    assert len(resumed) == 1 and "2/2" in resumed[0], logged
+    assert sum("(resumed)" in m for m in logged) == 1, logged  # from its kept checkpoint
     assert [r["per_br_seed"] for r in again["rows"]] == [r["per_br_seed"] for r in first["rows"]]
 
 
