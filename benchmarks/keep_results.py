@@ -113,14 +113,21 @@ def _with_settings(path: str) -> bool:
 
 
 def _is_table1(path: str) -> bool:
-    return os.path.isfile(os.path.join(path, TABLE1_FILE)) and \
-        not os.path.isfile(os.path.join(path, "compare-spec.json"))
+    """Whether ``path`` is a ``zacl table1`` directory: its table is written after its first
+    method's best responses, so before that one is known by a method's run in it (whose
+    state is worth keeping from the first checkpoint on)."""
+    from zacl.experiments.table1 import METHODS
+
+    if os.path.isfile(os.path.join(path, "compare-spec.json")):
+        return False
+    return os.path.isfile(os.path.join(path, TABLE1_FILE)) or any(
+        os.path.isfile(os.path.join(path, m[0], CONFIG_FILE)) for m in METHODS)
 
 
 def comparisons(root: str) -> list[str]:
     """The comparison directories directly under ``root``: each has a compare-spec.json
-    (``zacl compare``, ``zacl ablate``) or a table1.json (``zacl table1``, written after its
-    first method)."""
+    (``zacl compare``, ``zacl ablate``), or a table1.json or a method's run (``zacl
+    table1``)."""
     if not os.path.isdir(root):
         return []
     return [n for n in sorted(os.listdir(root))

@@ -538,6 +538,9 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     (runs / "t").mkdir()
     os.symlink(runs / "t-lane1" / "selfplay", runs / "t" / "selfplay")
     shutil.copy(runs / "t-lane1" / "table1.json", runs / "t" / "table1.json")
+    # a table whose first method is still training: no table1.json yet, its run kept anyway
+    shutil.copytree(runs / "t-lane1" / "selfplay", runs / "t-early" / "selfplay",
+                    ignore=shutil.ignore_patterns("br-*", "summary.json"))
     keep.save(str(runs), str(kept), log=lambda *a: None)
     rel = sorted(os.path.relpath(os.path.join(t, f), kept) for t, _, fs in os.walk(kept)
                  for f in fs)
@@ -548,6 +551,7 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
         for f in ("config.json", "checkpoint.npz", "metrics.jsonl", "summary.json"):
             assert f"{d}/{f}" in rel, (d, f)
     assert len(rel) == len(set(rel))
+    assert "t-early/selfplay/checkpoint.npz" in rel and "t-early/selfplay/config.json" in rel
     shutil.rmtree(runs)
     assert keep.restore(str(runs), str(kept), log=lambda *a: None) > 0
     # best response 1 as if the machine had stopped before it finished: its checkpoint only
