@@ -152,6 +152,18 @@ def render(path: str, name: str) -> None:
     collect(path)
 
 
+_TMP_SUFFIX = ".keep-tmp"
+
+
+def _copy_atomic(src: str, dst: str) -> None:
+    """Copy ``src`` to ``dst`` through a temporary file renamed over it, so a session
+    stopped mid-copy leaves the old file or the new one, never half a checkpoint."""
+    os.makedirs(os.path.dirname(dst), exist_ok=True)
+    tmp = dst + _TMP_SUFFIX
+    shutil.copy2(src, tmp)
+    os.replace(tmp, dst)
+
+
 def save(runs: str, into: str, log=print, rerender: bool = True) -> int:
     n = 0
     for name in comparisons(runs):
@@ -159,9 +171,7 @@ def save(runs: str, into: str, log=print, rerender: bool = True) -> int:
             render(os.path.join(runs, name), name)
         files = kept_files(os.path.join(runs, name))
         for rel in files:
-            dst = os.path.join(into, name, rel)
-            os.makedirs(os.path.dirname(dst), exist_ok=True)
-            shutil.copy2(os.path.join(runs, name, rel), dst)
+            _copy_atomic(os.path.join(runs, name, rel), os.path.join(into, name, rel))
         n += len(files)
         log(f"{name}: {len(files)} files kept in {os.path.join(into, name)}")
     return n
@@ -174,12 +184,13 @@ def restore(runs: str, into: str, log=print) -> int:
         done = 0
         for top, _, files in os.walk(src_root):
             for f in files:
+                if f.endswith(_TMP_SUFFIX):
+                    continue  # a copy a stopped save left behind
                 rel = os.path.relpath(os.path.join(top, f), src_root)
                 dst = os.path.join(runs, name, rel)
                 if os.path.exists(dst):
                     continue
-                os.makedirs(os.path.dirname(dst), exist_ok=True)
-                shutil.copy2(os.path.join(top, f), dst)
+                _copy_atomic(os.path.join(top, f), dst)
                 if f == EXPLOIT_FILE:
                     open(os.path.join(os.path.dirname(dst), RESTORED_FILE), "w").close()
                 done += 1

@@ -651,3 +651,24 @@ def test_compare_checks_the_best_responses_config_before_training(tmp_path):
         cmp.compare(str(out), methods=["psro"], steps=400_000, seeds=2, points=1,
                     br_overrides=["groups=3"], progress=False, log=lambda *a: None)
     assert not out.exists()
+
+
+def test_keep_results_copies_atomically_and_restores_no_half_copy(tmp_path):
+    """keep_results writes each kept file through a temporary one renamed over it, and a
+    temporary file a stopped save left behind is never restored into a run."""
+    keep = _keep_results()
+    runs, kept = tmp_path / "runs", tmp_path / "kept"
+    run = runs / "t" / "selfplay"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    (run / "checkpoint.npz").write_bytes(b"new")
+    (kept / "t" / "selfplay").mkdir(parents=True)
+    (kept / "t" / "selfplay" / "checkpoint.npz").write_bytes(b"old")
+    assert keep.save(str(runs), str(kept), log=lambda *a: None) == 2
+    assert (kept / "t" / "selfplay" / "checkpoint.npz").read_bytes() == b"new"
+    assert not list(kept.rglob("*.keep-tmp"))
+    (kept / "t" / "selfplay" / "checkpoint.npz.keep-tmp").write_bytes(b"half")
+    fresh = tmp_path / "fresh"
+    assert keep.restore(str(fresh), str(kept), log=lambda *a: None) == 2
+    assert sorted(p.name for p in (fresh / "t" / "selfplay").iterdir()) == [
+        "checkpoint.npz", "config.json"]
