@@ -18,7 +18,8 @@
 # Lanes (balanced by best-response steps, which are over 90% of the cost; FSP and PFSP are
 # each measured as two frozen policies, PSRO-3x at 3x the budget):
 #   lane 1: zacl, selfplay, psro3x      lane 2: rnad, fsp, pfsp, psro
-# Logs: RUNS_DIR/table1-lane-{1,2}.log. Resumable: pause with `pkill -INT -f "zacl table1"`
+# Logs: RUNS_DIR/table1-lane-{1,2}.log; where it stands: python benchmarks/table1_status.py.
+# Resumable: pause with `pkill -INT -f "zacl table1"`
 # and run the same command again. Kept across machines like the other long experiments
 # (`python benchmarks/keep_results.py save`, commit results/; the lane directories keep the
 # records, the merged directory only its report). Run it from a fixed checkout of the code, as

@@ -505,16 +505,20 @@ def test_a_sweep_changes_a_default_only_beyond_noise():
     assert pick == "default" and "provisional: 0/2" in why
 
 
-def _keep_results():
-    """benchmarks/keep_results.py as a module."""
+def _bench_module(name):
+    """benchmarks/NAME.py as a module."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
-        "keep_results", os.path.join(os.path.dirname(__file__), "..", "benchmarks",
-                                     "keep_results.py"))
-    keep = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(keep)
-    return keep
+        name, os.path.join(os.path.dirname(__file__), "..", "benchmarks", f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _keep_results():
+    """benchmarks/keep_results.py as a module."""
+    return _bench_module("keep_results")
 
 
 def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path):
@@ -538,6 +542,10 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     (runs / "t").mkdir()
     os.symlink(runs / "t-lane1" / "selfplay", runs / "t" / "selfplay")
     shutil.copy(runs / "t-lane1" / "table1.json", runs / "t" / "table1.json")
+    status = _bench_module("table1_status")
+    lines, left = status.lane_status(str(runs / "t-lane1"), ["selfplay"], 320, 1.0, 2)
+    assert left == 0 and lines[0] == "  Self-play: training done", lines
+    assert [ln.split(":")[1].split(",")[0] for ln in lines[1:]] == [" done", " done"], lines
     # a table whose first method is still training: no table1.json yet, its run kept anyway
     shutil.copytree(runs / "t-lane1" / "selfplay", runs / "t-early" / "selfplay",
                     ignore=shutil.ignore_patterns("br-*", "summary.json"))

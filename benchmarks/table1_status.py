@@ -1,0 +1,121 @@
+"""Where a ``zacl table1`` run stands, and roughly how long it has left.
+
+``zacl table1`` in lanes (``benchmarks/table1.sh``) runs for many sessions with
+``--no-progress``; this reads its directories (nothing is locked or written) and prints per
+lane each method's training and best responses: steps done of the budget, the rate of the
+ones running (env steps per second per seed, from their ``metrics.jsonl``), finished
+results, and an estimate of the hours left in each lane at the rates seen. A best
+response still improving at the end of its budget trains on (``--br-max-mult``); the
+estimate counts only the budget asked (``--br-mult``), so it is a lower bound then.
+
+    python benchmarks/table1_status.py                       # /work/runs/table1-15M-lane{1,2}
+    python benchmarks/table1_status.py DIR [DIR ...] [--steps 15e6 --br-mult 2 --br-seeds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from zacl.experiments.table1 import METHODS, PAPER_STEPS
+
+#: the lanes of benchmarks/table1.sh (TABLE1_LANE1 / TABLE1_LANE2)
+LANES = {"1": ("zacl", "selfplay", "psro3x"), "2": ("fsp", "pfsp", "rnad", "psro")}
+#: rates (env steps/s per seed) assumed for what has not run yet: a best response and a
+#: method's training as one lane per core made them on the 2-core VM (2026-12-18)
+DEFAULT_BR_RATE, DEFAULT_TRAIN_RATE = 16_000.0, 10_000.0
+
+
+def _progress(d: str) -> tuple[int, int, float | None]:
+    """(steps done per seed, budget per seed, recent rate per seed or None) of the run in
+    ``d``; (0, 0, None) when it has not started."""
+    cfg_path, met_path = os.path.join(d, "config.json"), os.path.join(d, "metrics.jsonl")
+    if not os.path.isfile(cfg_path):
+        return 0, 0, None
+    with open(cfg_path) as f:
+        budget = int(json.load(f)["total_steps"])
+    rows = []
+    if os.path.isfile(met_path):
+        with open(met_path) as f:
+            for line in f:
+                try:
+                    rows.append(json.loads(line))
+                except json.JSONDecodeError:
+                    pass  # a line being written
+    if not rows:
+        return 0, budget, None
+    done = int(rows[-1]["env_steps"])
+    rate = None
+    if len(rows) >= 4 and not os.path.isfile(os.path.join(d, "summary.json")):
+        a, b = rows[-4], rows[-1]
+        if b["wall_s"] > a["wall_s"]:
+            rate = (b["env_steps"] - a["env_steps"]) / (b["wall_s"] - a["wall_s"])
+    return done, budget, rate
+
+
+def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
+    """Lines describing the lane in ``out`` and its estimated seconds left."""
+    lines, left = [], 0.0
+    by_key = {m[0]: m for m in METHODS}
+    for key in methods:
+        _, label, _, mult, *_, both = by_key[key]
+        d = os.path.join(out, key)
+        train = int(steps * mult)
+        done, budget, rate = _progress(d)
+        finished = os.path.isfile(os.path.join(d, "summary.json"))
+        state = "done" if finished else f"{done / 1e6:.2f}M of {train / 1e6:g}M" + (
+            f" at {rate / 1e3:.1f}k/s per seed" if rate else "")
+        lines.append(f"  {label}: training {state}")
+        if not finished:
+            left += (train - done) / (rate or DEFAULT_TRAIN_RATE)
+        policies = ("latest", "mixture") if both else (None,)
+        for policy in policies:
+            for r in range(br_seeds):
+                br_budget = int(br_mult * train)
+                if policy is None:  # its one frozen policy, whatever its name
+                    found = [n for n in sorted(os.listdir(d)) if n.startswith("br-")
+                             and n.endswith(f"-{r}")] if os.path.isdir(d) else []
+                    name = found[0] if found else f"br-?-{r}"
+                else:
+                    name = f"br-{policy}-{r}"
+                bd = os.path.join(d, name)
+                rec_path = os.path.join(bd, "exploit.json")
+                if os.path.isfile(rec_path):
+                    with open(rec_path) as f:
+                        rec = json.load(f)
+                    mean = sum(rec["per_seed"]) / len(rec["per_seed"])
+                    lines.append(f"    {name}: done, {int(rec['br_steps']) / 1e6:g}M steps, "
+                                 f"return {mean:.1f}" +
+                                 (" (still improving)" if rec["still_improving"] else ""))
+                    continue
+                b_done, _, b_rate = _progress(bd)
+                left += (br_budget - b_done) / (b_rate or DEFAULT_BR_RATE)
+                if b_done or b_rate:
+                    lines.append(f"    {name}: {b_done / 1e6:.2f}M of {br_budget / 1e6:g}M" +
+                                 (f" at {b_rate / 1e3:.1f}k/s per seed" if b_rate else ""))
+    return lines, left
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("dirs", nargs="*", default=["/work/runs/table1-15M-lane1",
+                                                "/work/runs/table1-15M-lane2"],
+                    help="the lanes' directories (a name ending in -laneN takes lane N's "
+                    "methods, any other all seven)")
+    ap.add_argument("--steps", type=float, default=PAPER_STEPS, help="training steps per seed")
+    ap.add_argument("--br-mult", type=float, default=2.0)
+    ap.add_argument("--br-seeds", type=int, default=3)
+    a = ap.parse_args(argv)
+    for out in a.dirs:
+        lane = out.rstrip("/")[-1] if out.rstrip("/")[:-1].endswith("-lane") else None
+        methods = LANES.get(lane, tuple(m[0] for m in METHODS))
+        lines, left = lane_status(out, methods, a.steps, a.br_mult, a.br_seeds)
+        print(f"{out}: about {left / 3600:.1f} h left at the rates seen")
+        print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
