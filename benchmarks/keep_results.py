@@ -50,7 +50,9 @@ from zacl.train import CKPT_FILE, CONFIG_FILE, METRICS_FILE, SUMMARY_FILE
 REPORT_EXT = (".json", ".md", ".png")
 TABLE1_FILE = "table1.json"
 #: what a ``zacl table1`` run or best response needs to resume (or to count as finished)
-RUN_STATE_FILES = (CONFIG_FILE, CKPT_FILE, METRICS_FILE, SUMMARY_FILE)
+RUN_STATE_FILES = (CONFIG_FILE, SUMMARY_FILE, CKPT_FILE, METRICS_FILE)  # in copy order
+#: the files of a table1 run directory that the kept copy mirrors (see :func:`save`)
+MIRRORED = (EXPLOIT_FILE, *RUN_STATE_FILES)
 
 
 def kept_files(comparison: str) -> list[str]:
@@ -63,20 +65,15 @@ def kept_files(comparison: str) -> list[str]:
         if not os.path.isdir(mdir):
             continue
         if table:
-            # table1's layout: METHOD/br-POLICY-R/exploit.json and METHOD/metrics.jsonl. A
-            # link is benchmarks/table1.sh's merged table pointing into a lane's directory,
-            # which keeps that run itself.
+            # table1's layout: METHOD/ (the training run) and METHOD/br-POLICY-R/ (its best
+            # responses). A link is benchmarks/table1.sh's merged table pointing into a
+            # lane's directory, which keeps that run itself.
             if os.path.islink(mdir):
                 continue
             for br in sorted(os.listdir(mdir)):
-                path = os.path.join(mdir, br, EXPLOIT_FILE)
-                if br.startswith("br-") and os.path.isfile(path) and _with_settings(path):
-                    out.append(os.path.join(method, br, EXPLOIT_FILE))
-                if br.startswith("br-"):
-                    out += _run_state(comparison, os.path.join(method, br))
-            if os.path.isfile(os.path.join(mdir, "metrics.jsonl")):
-                out.append(os.path.join(method, "metrics.jsonl"))
-            out += _run_state(comparison, method)
+                if br.startswith("br-") and os.path.isdir(os.path.join(mdir, br)):
+                    out += _run_files(comparison, os.path.join(method, br))
+            out += _run_files(comparison, method)
             continue
         snaps = sorted((int(d[3:]), d) for d in os.listdir(mdir)
                        if d.startswith("at-") and d[3:].isdigit())
@@ -89,19 +86,32 @@ def kept_files(comparison: str) -> list[str]:
                                                                          "metrics.jsonl"))]
         if with_curve:
             out.append(os.path.join(method, with_curve[-1], "metrics.jsonl"))
-    return list(dict.fromkeys(out))  # a table1 run's curve is part of its state too
+    return out
 
 
-def _run_state(comparison: str, rel: str) -> list[str]:
-    """The files that let the run (or best response) in ``comparison/rel`` resume where it
-    stopped, relative to ``comparison``: its config, checkpoint and summary, or nothing
-    when it has no checkpoint yet. Kept for ``zacl table1`` only, where training at the
-    paper's budget is hours of work that a new machine would otherwise do again."""
+def _run_files(comparison: str, rel: str) -> list[str]:
+    """What :func:`save` keeps of the ``zacl table1`` run (or best response) in
+    ``comparison/rel``, relative to ``comparison``, in the order to copy it: its record
+    (``exploit.json``), and once it has a checkpoint what it needs to resume or to count as
+    finished (config, summary, checkpoint, curve). Kept for ``zacl table1`` only, where
+    training at the paper's budget is hours of work that a new machine would otherwise do
+    again.
+
+    The order makes a copy taken while the run writes consistent: a record or a summary
+    is written after the final checkpoint, so copied before the checkpoint it never
+    describes a later state than the copy has; the curve is copied after the checkpoint,
+    so it is never behind it (a curve ahead of its checkpoint is cut back on resume)."""
     d = os.path.join(comparison, rel)
-    if not os.path.isfile(os.path.join(d, CKPT_FILE)) or \
-            not os.path.isfile(os.path.join(d, CONFIG_FILE)):
-        return []
-    return [os.path.join(rel, n) for n in RUN_STATE_FILES if os.path.isfile(os.path.join(d, n))]
+    out = []
+    rec = os.path.join(d, EXPLOIT_FILE)
+    if os.path.isfile(rec) and _with_settings(rec):
+        out.append(EXPLOIT_FILE)
+    if os.path.isfile(os.path.join(d, CKPT_FILE)) and os.path.isfile(os.path.join(d,
+                                                                                 CONFIG_FILE)):
+        out += [n for n in RUN_STATE_FILES if os.path.isfile(os.path.join(d, n))]
+    elif os.path.isfile(os.path.join(d, METRICS_FILE)):
+        out.append(METRICS_FILE)
+    return [os.path.join(rel, n) for n in out]
 
 
 def _with_settings(path: str) -> bool:
@@ -114,14 +124,30 @@ def _with_settings(path: str) -> bool:
 
 def _is_table1(path: str) -> bool:
     """Whether ``path`` is a ``zacl table1`` directory: its table is written after its first
-    method's best responses, so before that one is known by a method's run in it (whose
-    state is worth keeping from the first checkpoint on)."""
+    method's best responses, so before that one is known by its runs: every run directory
+    in it (a subdirectory with a config.json) is named after a table1 method and trained
+    with that method's algo (``benchmarks/hns_claim.py``'s ``zacl``, ``mappo``, ...
+    directories are not a table)."""
     from zacl.experiments.table1 import METHODS
 
     if os.path.isfile(os.path.join(path, "compare-spec.json")):
         return False
-    return os.path.isfile(os.path.join(path, TABLE1_FILE)) or any(
-        os.path.isfile(os.path.join(path, m[0], CONFIG_FILE)) for m in METHODS)
+    if os.path.isfile(os.path.join(path, TABLE1_FILE)):
+        return True
+    algo = {m[0]: m[2] for m in METHODS}
+    runs = [n for n in os.listdir(path) if os.path.isfile(os.path.join(path, n, CONFIG_FILE))]
+    if not runs:
+        return False
+    for n in runs:
+        if n not in algo:
+            return False
+        try:
+            with open(os.path.join(path, n, CONFIG_FILE)) as f:
+                if json.load(f)["config"]["algo"] != algo[n]:
+                    return False
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
+    return True
 
 
 def comparisons(root: str) -> list[str]:
@@ -152,7 +178,9 @@ def render(path: str, name: str) -> None:
     collect(path)
 
 
-_TMP_SUFFIX = ".keep-tmp"
+#: ends in .tmp, so a run directory's own clean-up (zacl.rundir.clean_temp_files) removes one
+#: a stopped restore left there
+_TMP_SUFFIX = ".keep.tmp"
 
 
 def _copy_atomic(src: str, dst: str) -> None:
@@ -165,34 +193,70 @@ def _copy_atomic(src: str, dst: str) -> None:
 
 
 def save(runs: str, into: str, log=print, rerender: bool = True) -> int:
+    """Copy what :func:`kept_files` names from every comparison in ``runs`` into ``into``.
+
+    For a table1 the kept copy of each run directory that exists in ``runs`` mirrors it:
+    a record or state file the run no longer has (its directory was cleared and trained
+    again) is removed from the copy too, so a restore never mixes two runs. Directories
+    gone from ``runs`` are left as kept (a fresh ``runs`` never empties ``into``)."""
     n = 0
     for name in comparisons(runs):
+        src = os.path.join(runs, name)
         if rerender:
-            render(os.path.join(runs, name), name)
-        files = kept_files(os.path.join(runs, name))
+            render(src, name)
+        files = kept_files(src)
         for rel in files:
-            _copy_atomic(os.path.join(runs, name, rel), os.path.join(into, name, rel))
+            _copy_atomic(os.path.join(src, rel), os.path.join(into, name, rel))
         n += len(files)
-        log(f"{name}: {len(files)} files kept in {os.path.join(into, name)}")
+        removed = _mirror(src, os.path.join(into, name), files) if _is_table1(src) else 0
+        log(f"{name}: {len(files)} files kept in {os.path.join(into, name)}" +
+            (f", {removed} stale ones removed" if removed else ""))
     return n
 
 
+def _mirror(src: str, dst: str, files: list[str]) -> int:
+    """Remove from ``dst`` the :data:`MIRRORED` files of each run directory that ``src`` has
+    (a subdirectory with a config.json) but ``files`` does not name; how many."""
+    keep, removed = set(files), 0
+    for top, _, names in os.walk(dst):
+        rel_dir = os.path.relpath(top, dst)
+        if rel_dir == "." or not os.path.isfile(os.path.join(src, rel_dir, CONFIG_FILE)):
+            continue
+        for f in names:
+            if f in MIRRORED and os.path.join(rel_dir, f) not in keep:
+                os.unlink(os.path.join(top, f))
+                removed += 1
+    return removed
+
+
 def restore(runs: str, into: str, log=print) -> int:
+    """Copy the kept files back into ``runs`` where they are missing, never overwriting.
+
+    A run directory kept with its checkpoint is restored whole or not at all: not where
+    ``runs`` already has a checkpoint for it (that run is live here, and newer), and with
+    the checkpoint copied last, so a stopped restore leaves no checkpoint without the rest
+    and the next restore completes it. Every restored record is marked
+    (:data:`RESTORED_FILE`, written before the record) so that it is checked against the
+    snapshot it will be used with."""
     n = 0
     for name in comparisons(into):
         src_root = os.path.join(into, name)
         done = 0
         for top, _, files in os.walk(src_root):
-            for f in files:
+            rel_dir = os.path.relpath(top, src_root)
+            dst_dir = os.path.normpath(os.path.join(runs, name, rel_dir))
+            if CKPT_FILE in files and os.path.isfile(os.path.join(dst_dir, CKPT_FILE)):
+                continue  # live here: its own files are newer than the kept ones
+            for f in sorted(files, key=lambda f: f == CKPT_FILE):  # the checkpoint last
                 if f.endswith(_TMP_SUFFIX):
                     continue  # a copy a stopped save left behind
-                rel = os.path.relpath(os.path.join(top, f), src_root)
-                dst = os.path.join(runs, name, rel)
+                dst = os.path.join(dst_dir, f)
                 if os.path.exists(dst):
                     continue
-                _copy_atomic(os.path.join(top, f), dst)
                 if f == EXPLOIT_FILE:
-                    open(os.path.join(os.path.dirname(dst), RESTORED_FILE), "w").close()
+                    os.makedirs(dst_dir, exist_ok=True)
+                    open(os.path.join(dst_dir, RESTORED_FILE), "w").close()
+                _copy_atomic(os.path.join(top, f), dst)
                 done += 1
         if done:
             log(f"{name}: {done} files restored into {os.path.join(runs, name)}")

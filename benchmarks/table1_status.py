@@ -21,8 +21,9 @@ import sys
 
 from zacl.experiments.table1 import METHODS, PAPER_STEPS
 
-#: the lanes of benchmarks/table1.sh (TABLE1_LANE1 / TABLE1_LANE2)
-LANES = {"1": ("zacl", "selfplay", "psro3x"), "2": ("fsp", "pfsp", "rnad", "psro")}
+#: the lanes of benchmarks/table1.sh (its TABLE1_LANE1 / TABLE1_LANE2, read here too)
+LANES = {"1": tuple(os.environ.get("TABLE1_LANE1", "zacl,selfplay,psro3x").split(",")),
+         "2": tuple(os.environ.get("TABLE1_LANE2", "rnad,fsp,pfsp,psro").split(","))}
 #: rates (env steps/s per seed) assumed for what has not run yet: a best response and a
 #: method's training as one lane per core made them on the 2-core VM (2026-12-18)
 DEFAULT_BR_RATE, DEFAULT_TRAIN_RATE = 16_000.0, 10_000.0
@@ -59,7 +60,7 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
     """Lines describing the lane in ``out`` and its estimated seconds left."""
     lines, left = [], 0.0
     by_key = {m[0]: m for m in METHODS}
-    for key in methods:
+    for key in [m[0] for m in METHODS if m[0] in methods]:  # the order table1 runs them in
         _, label, _, mult, *_, both = by_key[key]
         d = os.path.join(out, key)
         train = int(steps * mult)
@@ -69,7 +70,7 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
             f" at {rate / 1e3:.1f}k/s per seed" if rate else "")
         lines.append(f"  {label}: training {state}")
         if not finished:
-            left += (train - done) / (rate or DEFAULT_TRAIN_RATE)
+            left += max(0, (budget or train) - done) / (rate or DEFAULT_TRAIN_RATE)
         policies = ("latest", "mixture") if both else (None,)
         for policy in policies:
             for r in range(br_seeds):
@@ -90,8 +91,9 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
                                  f"return {mean:.1f}" +
                                  (" (still improving)" if rec["still_improving"] else ""))
                     continue
-                b_done, _, b_rate = _progress(bd)
-                left += (br_budget - b_done) / (b_rate or DEFAULT_BR_RATE)
+                b_done, b_budget, b_rate = _progress(bd)
+                br_budget = b_budget or br_budget  # its own config says, once it started
+                left += max(0, br_budget - b_done) / (b_rate or DEFAULT_BR_RATE)
                 if b_done or b_rate:
                     lines.append(f"    {name}: {b_done / 1e6:.2f}M of {br_budget / 1e6:g}M" +
                                  (f" at {b_rate / 1e3:.1f}k/s per seed" if b_rate else ""))

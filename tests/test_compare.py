@@ -661,22 +661,48 @@ def test_compare_checks_the_best_responses_config_before_training(tmp_path):
     assert not out.exists()
 
 
-def test_keep_results_copies_atomically_and_restores_no_half_copy(tmp_path):
-    """keep_results writes each kept file through a temporary one renamed over it, and a
-    temporary file a stopped save left behind is never restored into a run."""
+def test_keep_results_copies_atomically_mirrors_runs_and_restores_whole_runs(tmp_path):
+    """keep_results on a table1's run directories: each kept file written through a
+    temporary one renamed over it; the kept copy of a run mirrors it (a file the run no
+    longer has is removed from the copy); a restore skips a run that is live in the runs
+    folder, copies a kept run's checkpoint last and never a temporary file; and a folder
+    of runs that are not table1's methods is not taken for a table."""
+    import json
+
     keep = _keep_results()
     runs, kept = tmp_path / "runs", tmp_path / "kept"
-    run = runs / "t" / "selfplay"
-    run.mkdir(parents=True)
-    (run / "config.json").write_text("{}")
-    (run / "checkpoint.npz").write_bytes(b"new")
+
+    def make_run(d, algo="selfplay", **files):
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"config": {"algo": algo}}))
+        for name, data in files.items():
+            (d / name.replace("_", ".")).write_bytes(data)
+
+    make_run(runs / "t" / "selfplay", checkpoint_npz=b"new", metrics_jsonl=b"{}\n")
     (kept / "t" / "selfplay").mkdir(parents=True)
     (kept / "t" / "selfplay" / "checkpoint.npz").write_bytes(b"old")
-    assert keep.save(str(runs), str(kept), log=lambda *a: None) == 2
+    (kept / "t" / "selfplay" / "summary.json").write_text("{}")  # of a run cleared since
+    assert keep.save(str(runs), str(kept), log=lambda *a: None) == 3
     assert (kept / "t" / "selfplay" / "checkpoint.npz").read_bytes() == b"new"
-    assert not list(kept.rglob("*.keep-tmp"))
-    (kept / "t" / "selfplay" / "checkpoint.npz.keep-tmp").write_bytes(b"half")
+    assert sorted(p.name for p in (kept / "t" / "selfplay").iterdir()) == [
+        "checkpoint.npz", "config.json", "metrics.jsonl"]
+    assert not list(kept.rglob("*.keep.tmp"))
+    (kept / "t" / "selfplay" / "checkpoint.npz.keep.tmp").write_bytes(b"half")
     fresh = tmp_path / "fresh"
-    assert keep.restore(str(fresh), str(kept), log=lambda *a: None) == 2
+    order = []
+    real_copy = keep._copy_atomic
+    keep._copy_atomic = lambda a, b: (order.append(os.path.basename(b)), real_copy(a, b))
+    try:
+        assert keep.restore(str(fresh), str(kept), log=lambda *a: None) == 3
+    finally:
+        keep._copy_atomic = real_copy
+    assert order[-1] == "checkpoint.npz", order
     assert sorted(p.name for p in (fresh / "t" / "selfplay").iterdir()) == [
-        "checkpoint.npz", "config.json"]
+        "checkpoint.npz", "config.json", "metrics.jsonl"]
+    # live here: a run with a checkpoint of its own gets nothing from the kept copy
+    (fresh / "t" / "selfplay" / "metrics.jsonl").unlink()
+    assert keep.restore(str(fresh), str(kept), log=lambda *a: None) == 0
+    # benchmarks/hns_claim.py's layout (zacl, mappo, ...) is not a table: nothing kept
+    make_run(runs / "claim" / "zacl", algo="zacl", checkpoint_npz=b"x")
+    make_run(runs / "claim" / "mappo", algo="mappo", checkpoint_npz=b"x")
+    assert "claim" not in keep.comparisons(str(runs)) and "t" in keep.comparisons(str(runs))
