@@ -130,7 +130,7 @@ def _is_table1(path: str) -> bool:
     directories are not a table)."""
     from zacl.experiments.table1 import METHODS
 
-    if os.path.isfile(os.path.join(path, "compare-spec.json")):
+    if not os.path.isdir(path) or os.path.isfile(os.path.join(path, "compare-spec.json")):
         return False
     if os.path.isfile(os.path.join(path, TABLE1_FILE)):
         return True

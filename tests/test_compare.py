@@ -705,4 +705,5 @@ def test_keep_results_copies_atomically_mirrors_runs_and_restores_whole_runs(tmp
     # benchmarks/hns_claim.py's layout (zacl, mappo, ...) is not a table: nothing kept
     make_run(runs / "claim" / "zacl", algo="zacl", checkpoint_npz=b"x")
     make_run(runs / "claim" / "mappo", algo="mappo", checkpoint_npz=b"x")
-    assert "claim" not in keep.comparisons(str(runs)) and "t" in keep.comparisons(str(runs))
+    (runs / "lane.log").write_text("a log beside the comparisons\n")
+    assert keep.comparisons(str(runs)) == ["t"]
