@@ -15,9 +15,9 @@ that carry its results:
 - for ``zacl table1`` only, what every training run and best response needs to resume or
   to count as finished (``config.json``, ``checkpoint.npz``, ``metrics.jsonl``,
   ``summary.json`` of ``METHOD/`` and ``METHOD/br-POLICY-R/``, once it has a checkpoint).
-  At the paper's budget training is hours of both cores and a best response up to an
-  hour, so a new machine continues every run where the last one stopped instead of
-  training it again (a few MB per run; see results/README.md).
+  At the paper's budget training is hours of both cores and a best response half an
+  hour (PSRO-3x's nearly two), so a new machine continues every run where the last one
+  stopped instead of training it again (a few MB per run; see results/README.md).
 
 ``save`` first renders each comparison's reports again from its best-response records with
 this checkout's code (the long experiments run from a fixed older checkout, whose reports

@@ -2,8 +2,9 @@
 
 ``zacl table1`` in lanes (``benchmarks/table1.sh``) runs for many sessions with
 ``--no-progress``; this reads its directories (nothing is locked or written) and prints per
-lane each method's training and best responses: steps done of the budget, the rate of the
-ones running (env steps per second per seed, from their ``metrics.jsonl``), finished
+lane each method's training and best responses: steps done of the budget, the recent rate
+of the unfinished ones (env steps per second per seed over their last log records in
+``metrics.jsonl``; for a paused run the rate before it stopped), finished
 results, and an estimate of the hours left in each lane at the rates seen. A best
 response still improving at the end of its budget trains on (``--br-max-mult``); the
 estimate counts only the budget asked (``--br-mult``), so it is a lower bound then.

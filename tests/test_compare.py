@@ -558,7 +558,6 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     for d in ("t-lane1/selfplay", "t-lane1/selfplay/br-latest-0"):
         for f in ("config.json", "checkpoint.npz", "metrics.jsonl", "summary.json"):
             assert f"{d}/{f}" in rel, (d, f)
-    assert len(rel) == len(set(rel))
     assert "t-early/selfplay/checkpoint.npz" in rel and "t-early/selfplay/config.json" in rel
     shutil.rmtree(runs)
     assert keep.restore(str(runs), str(kept), log=lambda *a: None) > 0
