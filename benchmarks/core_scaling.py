@@ -8,8 +8,9 @@ Each program is compiled once, then the programs take turns, one chunk (10 itera
 each per round, so a change in the machine's speed hits all of them alike; the median of
 the rounds is printed. The pinned pass runs in a child process under ``taskset -c 0`` (it
 needs Linux's taskset); run it on a quiet machine. The ratio "all cores / one core" says
-how much of the second core a program puts to use: a one-device program through XLA's
-multi-threaded kernels, a split one through its second device.
+how much of the second core a program puts to use: a one-device program through XLA:CPU's
+threads (independent kernels run at the same time; some kernels are multi-threaded), a
+split one through its second device.
 """
 
 from __future__ import annotations
