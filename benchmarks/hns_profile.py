@@ -34,6 +34,30 @@ import jax  # noqa: E402
 from zacl.envs import make  # noqa: E402
 
 
+def kernel_times(call, calls: int) -> collections.Counter:
+    """Nanoseconds per XLA:CPU kernel (by HLO instruction name), summed over ``calls``
+    traced calls of ``call()``. A loop's or call's own event, which spans its body's
+    kernels, is among them (names ``while...``, ``call...``, ``conditional...``)."""
+    from jax._src.lib import _profile_data
+
+    with tempfile.TemporaryDirectory() as d:
+        jax.profiler.start_trace(d)
+        for _ in range(calls):
+            call()
+        jax.profiler.stop_trace()
+        path = glob.glob(os.path.join(d, "**", "*.xplane.pb"), recursive=True)[0]
+        prof = _profile_data.ProfileData.from_file(path)
+    per_kernel = collections.Counter()
+    for plane in prof.planes:
+        for line in plane.lines:
+            if "Eigen" not in line.name and "CpuClient" not in line.name:
+                continue  # kernels run on XLA's worker threads
+            for ev in line.events:
+                if "ThunkExecutor" not in ev.name:
+                    per_kernel[ev.name] += ev.duration_ns
+    return per_kernel
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--env", default="hide-and-seek")
@@ -41,8 +65,6 @@ def main(argv=None) -> int:
     ap.add_argument("--calls", type=int, default=10)
     ap.add_argument("--top", type=int, default=20)
     a = ap.parse_args(argv)
-    from jax._src.lib import _profile_data
-
     env = make(a.env)
     key = jax.random.PRNGKey(0)
     keys = jax.random.split(key, a.batch)
@@ -56,21 +78,8 @@ def main(argv=None) -> int:
     for _ in range(a.calls):
         jax.block_until_ready(step(keys, states, actions, states))
     wall = (time.perf_counter() - t) / a.calls
-    with tempfile.TemporaryDirectory() as d:
-        jax.profiler.start_trace(d)
-        for _ in range(a.calls):
-            jax.block_until_ready(step(keys, states, actions, states))
-        jax.profiler.stop_trace()
-        path = glob.glob(os.path.join(d, "**", "*.xplane.pb"), recursive=True)[0]
-        prof = _profile_data.ProfileData.from_file(path)
-    per_kernel = collections.Counter()
-    for plane in prof.planes:
-        for line in plane.lines:
-            if "Eigen" not in line.name and "CpuClient" not in line.name:
-                continue  # kernels run on XLA's worker threads
-            for ev in line.events:
-                if "ThunkExecutor" not in ev.name:
-                    per_kernel[ev.name] += ev.duration_ns
+    per_kernel = kernel_times(lambda: jax.block_until_ready(step(keys, states, actions, states)),
+                              a.calls)
     # a loop's (or small call's) event may span its body's kernels: shown, not summed
     loops = {n: ns for n, ns in per_kernel.items() if re.match(r"(while|call)\b", n)}
     total = sum(ns for n, ns in per_kernel.items() if n not in loops) / a.calls / 1e6

@@ -12,27 +12,23 @@ the top kernels with their shapes. Run it as the lanes run to see what one core 
 (``ZACL_DEVICES=1 XLA_FLAGS=--xla_cpu_multi_thread_eigen=false taskset -c 0``): kernels
 then run one at a time, so their times add up to the iteration's.
 
-It sets ``--xla_cpu_enable_xprof_traceme=true`` (per-kernel trace events) before jax
-starts and reads the trace with jax's private ``_profile_data`` reader (as
-``hns_profile.py``), so it may need changes on another jax version. Tracing adds overhead:
-compare kernels with each other, not the traced total with ``zacl bench``. Not part of CI.
+It reads the trace with ``hns_profile.py``'s ``kernel_times`` (per-kernel trace events,
+jax's private ``_profile_data`` reader), so it may need changes on another jax version.
+Tracing adds overhead: compare kernels with each other, not the traced total with ``zacl
+bench``. Not part of CI.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
-import glob
-import os
 import re
 import sys
-import tempfile
 import time
 
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                           + " --xla_cpu_enable_xprof_traceme=true").strip()
-
-import jax  # noqa: E402
+# sets --xla_cpu_enable_xprof_traceme=true before jax starts (benchmarks/ is on the path
+# when run as a script)
+from hns_profile import jax, kernel_times
 
 
 def main(argv=None) -> int:
@@ -44,8 +40,6 @@ def main(argv=None) -> int:
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args(argv)
-    from jax._src.lib import _profile_data
-
     from zacl.config import TrainConfig, apply_overrides
     from zacl.envs import make
     from zacl.trainer import make_trainer
@@ -60,21 +54,12 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     ts = jax.block_until_ready(compiled(ts))
     wall = (time.perf_counter() - t) / a.iters
-    with tempfile.TemporaryDirectory() as d:
-        jax.profiler.start_trace(d)
-        for _ in range(a.calls):
-            ts = jax.block_until_ready(compiled(ts))
-        jax.profiler.stop_trace()
-        path = glob.glob(os.path.join(d, "**", "*.xplane.pb"), recursive=True)[0]
-        prof = _profile_data.ProfileData.from_file(path)
-    per_kernel = collections.Counter()
-    for plane in prof.planes:
-        for line in plane.lines:
-            if "Eigen" not in line.name and "CpuClient" not in line.name:
-                continue  # kernels run on XLA's worker threads
-            for ev in line.events:
-                if "ThunkExecutor" not in ev.name:
-                    per_kernel[ev.name] += ev.duration_ns
+    state = [ts]
+
+    def call():
+        state[0] = jax.block_until_ready(compiled(state[0]))
+
+    per_kernel = kernel_times(call, a.calls)
     # a loop's or call's own event spans its body's kernels: left out of the sums
     for name in [n for n in per_kernel if re.match(r"(while|call|conditional)\b", n)]:
         del per_kernel[name]
