@@ -75,3 +75,23 @@ def test_zacl_bench_refuses_zero_devices(capsys):
 
     assert main(["bench", "--env", "rps", "--devices", "0"]) == 2
     assert "--devices" in capsys.readouterr().err
+
+
+def test_env_benchmark_consumes_every_observation():
+    """The raw env benchmark's program depends on every observation of every step, so XLA
+    cannot drop their construction: a NaN in one agent's observation reaches its result
+    (it did not when only agent 0's first feature was summed)."""
+    import jax.numpy as jnp
+
+    from zacl.bench import _env_run
+
+    env = make("predator-prey")
+
+    class Marked(type(env)):
+        def observe(self, state):
+            return super().observe(state).at[1, 3].set(jnp.nan)
+
+    marked = Marked("predator-prey")
+    key = jax.random.PRNGKey(0)
+    assert bool(jnp.isfinite(jax.jit(_env_run(env, 4, 2, False))(key)))
+    assert bool(jnp.isnan(jax.jit(_env_run(marked, 4, 2, False))(key)))

@@ -841,3 +841,22 @@ def test_the_physics_barriers_leave_the_step_as_it_was(name, module, flag, monke
         else:
             np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64),
                                        rtol=1e-5, atol=1e-5)
+
+
+def test_take_rows_is_the_gather_it_replaces():
+    """``take_rows`` (static slices in place of a gather, for the envs' observations) gives
+    exactly ``x[order]``: runs, single indices, descending and repeated indices, and the
+    orders the envs use, jitted and vmapped."""
+    from zacl.envs.base import take_rows
+
+    x = jnp.arange(7 * 3 * 2, dtype=jnp.float32).reshape(7, 3, 2)
+    orders = [np.array([[0, 1, 2, 3]]), np.array([[3, 0, 1, 2], [1, 0, 2, 3]]),
+              np.array([[6, 5, 4, 0, 0, 2]]), np.array([2, 3, 4, 6]),
+              make("predator-prey")._obs_order, make("grid-pursuit")._obs_order,
+              make("hide-and-seek")._obs_order]
+    for order in orders:
+        np.testing.assert_array_equal(np.asarray(take_rows(x, order)), np.asarray(x[order]))
+    xs = jnp.stack([x, x + 100.0])
+    order = make("predator-prey")._obs_order
+    got = jax.jit(jax.vmap(lambda v: take_rows(v, order)))(xs)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(xs[:, order]))

@@ -89,7 +89,9 @@ def _env_run(env, batch: int, steps: int, fresh_resets: bool):
             actions = jax.vmap(env.random_actions)(jax.random.split(ka, batch))
             resets = vsample(jax.random.split(kr, batch)) if fresh_resets else pool
             res = vstep(jax.random.split(ke, batch), state, actions, resets)
-            return (res.state, acc + res.reward[:, 0].sum() + res.obs[:, 0, 0].sum()), None
+            # every observation is consumed: with one element only (as before 2026-12-18)
+            # XLA dropped most of the observations' construction, 10-15% of a step
+            return (res.state, acc + res.reward[:, 0].sum() + res.obs.sum()), None
 
         (_, acc), _ = jax.lax.scan(body, (state, 0.0), jax.random.split(key, steps))
         return acc

@@ -253,3 +253,21 @@ def where_batch(cond, a, b):
     return jax.tree.map(
         lambda x, y: jnp.where(cond.reshape(cond.shape + (1,) * (x.ndim - 1)), x, y), a, b
     )
+
+
+def take_rows(x, order):
+    """``x[order]`` for a static integer array ``order`` (e.g. (num_agents, num_entities):
+    the entities in the order each agent sees them), built from slices of ``x``: each
+    row's runs of consecutive indices are sliced and concatenated. The same values as the
+    gather ``x[order]``, which XLA:CPU compiles to slow element-by-element code: it was 80%
+    of a batched predator-prey step (f32[1024,4,42], 1.46 of 1.8 ms, one core)."""
+    order = np.asarray(order)
+    rows = []
+    for row in order.reshape(-1, order.shape[-1]):
+        runs, start = [], 0
+        for k in range(1, len(row) + 1):
+            if k == len(row) or row[k] != row[k - 1] + 1:
+                runs.append(x[int(row[start]):int(row[k - 1]) + 1])
+                start = k
+        rows.append(runs[0] if len(runs) == 1 else jnp.concatenate(runs))
+    return jnp.stack(rows).reshape(order.shape + x.shape[1:])

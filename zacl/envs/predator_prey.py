@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes, typed_kwargs
+from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes, take_rows, typed_kwargs
 
 # Discrete actions: idle, -x, +x, -y, +y (MPE's order).
 ACTION_DIRECTIONS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.float32)
@@ -420,7 +420,7 @@ class PredatorPrey(TeamEnv):
 
     def observe(self, state):
         feats = self._entity_features(state)  # (E, 7)
-        return feats[self._obs_order].reshape(self.num_agents, self.obs_dim)
+        return take_rows(feats, self._obs_order).reshape(self.num_agents, self.obs_dim)
 
     def global_state(self, state):
         return self._entity_features(state).reshape(-1)

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes
+from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes, take_rows
 
 #: (d_row, d_col) of the 5 actions: stay, up, down, left, right
 MOVES = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], np.int32)
@@ -146,7 +146,7 @@ class GridPursuit(TeamEnv):
 
     def observe(self, state):
         onehot = jax.nn.one_hot(self._cells(state), self.num_cells, dtype=jnp.float32)
-        per_agent = onehot[self._obs_order].reshape(self.num_agents, -1)
+        per_agent = take_rows(onehot, self._obs_order).reshape(self.num_agents, -1)
         time = jnp.broadcast_to(self._time_code(state), (self.num_agents, self.horizon + 1))
         return jnp.concatenate([per_agent, time], axis=-1)
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes, typed_kwargs
+from zacl.envs.base import InvalidStateError, TeamEnv, check_state_shapes, take_rows, typed_kwargs
 from zacl.envs.hide_and_seek import physics as ph
 from zacl.envs.hide_and_seek import vision as vi
 
@@ -1045,7 +1045,7 @@ class HideAndSeek(TeamEnv):
 
     def observe(self, state):
         na, no = self.num_agents, self.num_objects
-        af = self._agent_features(state)[self._obs_order].reshape(na, -1)
+        af = take_rows(self._agent_features(state), self._obs_order).reshape(na, -1)
         team = jnp.asarray(self._team)
         parts = [af]
         if no:
