@@ -90,7 +90,7 @@ def _env_run(env, batch: int, steps: int, fresh_resets: bool):
             resets = vsample(jax.random.split(kr, batch)) if fresh_resets else pool
             res = vstep(jax.random.split(ke, batch), state, actions, resets)
             # every observation is consumed: with one element only (as before 2026-12-18)
-            # XLA dropped most of the observations' construction, 10-15% of a step
+            # XLA dropped most of the observations' construction (predator-prey: 10-15%)
             return (res.state, acc + res.reward[:, 0].sum() + res.obs.sum()), None
 
         (_, acc), _ = jax.lax.scan(body, (state, 0.0), jax.random.split(key, steps))

@@ -259,8 +259,9 @@ def take_rows(x, order):
     """``x[order]`` for a static integer array ``order`` (e.g. (num_agents, num_entities):
     the entities in the order each agent sees them), built from slices of ``x``: each
     row's runs of consecutive indices are sliced and concatenated. The same values as the
-    gather ``x[order]``, which XLA:CPU compiles to slow element-by-element code: it was 80%
-    of a batched predator-prey step (f32[1024,4,42], 1.46 of 1.8 ms, one core)."""
+    gather ``x[order]``, which XLA:CPU compiles to element-by-element code: in a ZACL
+    iteration the rollout's observation kernel (f32[100,4,42]) went from a 9.9-11.7 ms
+    gather to a 3.8 ms copy (one core, ``benchmarks/iteration_kernels.py``)."""
     order = np.asarray(order)
     rows = []
     for row in order.reshape(-1, order.shape[-1]):
