@@ -5,7 +5,13 @@
 lane each method's training and best responses: steps done of the budget, the recent rate
 of the unfinished ones (env steps per second per seed over their last log records in
 ``metrics.jsonl``; for a paused run the rate before it stopped), finished
-results, and an estimate of the hours left in each lane at the rates seen. A best
+results, and an estimate of the hours left in each lane at the rates seen.
+
+A finished best response's "return" is its evaluation (``exploit.json``: 1000 episodes per
+training seed), averaged over the frozen run's training seeds; it is one best-response
+seed's figure. Once every best-response seed of a frozen policy is done, a "table" line
+gives what Table 1 will report for it: per training seed the strongest response, their mean
+and 95% bootstrap interval (``responses.strongest``, the function ``zacl table1`` uses). A best
 response still improving at the end of its budget trains on (``--br-max-mult``); the
 estimate counts only the budget asked (``--br-mult``), so it is a lower bound then.
 
@@ -20,6 +26,7 @@ import json
 import os
 import sys
 
+from zacl.experiments.responses import strongest
 from zacl.experiments.table1 import METHODS, PAPER_STEPS
 
 #: the lanes of benchmarks/table1.sh (its TABLE1_LANE1 / TABLE1_LANE2, read here too)
@@ -74,6 +81,7 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
             left += max(0, (budget or train) - done) / (rate or DEFAULT_TRAIN_RATE)
         policies = ("latest", "mixture") if both else (None,)
         for policy in policies:
+            recs = []
             for r in range(br_seeds):
                 br_budget = int(br_mult * train)
                 if policy is None:  # its one frozen policy, whatever its name
@@ -87,6 +95,7 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
                 if os.path.isfile(rec_path):
                     with open(rec_path) as f:
                         rec = json.load(f)
+                    recs.append(rec)
                     mean = sum(rec["per_seed"]) / len(rec["per_seed"])
                     lines.append(f"    {name}: done, {int(rec['br_steps']) / 1e6:g}M steps, "
                                  f"return {mean:.1f}" +
@@ -98,6 +107,13 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
                 if b_done or b_rate:
                     lines.append(f"    {name}: {b_done / 1e6:.2f}M of {br_budget / 1e6:g}M" +
                                  (f" at {b_rate / 1e3:.1f}k/s per seed" if b_rate else ""))
+            if recs and len(recs) == br_seeds:
+                s = strongest(recs)
+                lines.append(f"    table ({policy or 'its policy'}): strongest per training seed "
+                             + ", ".join(f"{v:.1f}" for v in s["max_br"]) +
+                             f"; mean {s['max_mean']:.1f} [{s['max_ci'][0]:.1f}, "
+                             f"{s['max_ci'][1]:.1f}], {s['still_improving']}/{br_seeds} "
+                             "still improving")
     return lines, left
 
 

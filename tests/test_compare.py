@@ -545,7 +545,12 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     status = _bench_module("table1_status")
     lines, left = status.lane_status(str(runs / "t-lane1"), ["selfplay"], 320, 1.0, 2)
     assert left == 0 and lines[0] == "  Self-play: training done", lines
-    assert [ln.split(":")[1].split(",")[0] for ln in lines[1:]] == [" done", " done"], lines
+    assert [ln.split(":")[1].split(",")[0] for ln in lines[1:3]] == [" done", " done"], lines
+    # and what the table reports for it, from the same records
+    row = first["rows"][0]
+    assert len(lines) == 4 and lines[3].startswith("    table (its policy): strongest per "
+                                                   "training seed "), lines
+    assert f"mean {row['mean']:.1f} [{row['ci'][0]:.1f}, {row['ci'][1]:.1f}]" in lines[3], lines
     # a table whose first method is still training: no table1.json yet, its run kept anyway
     shutil.copytree(runs / "t-lane1" / "selfplay", runs / "t-early" / "selfplay",
                     ignore=shutil.ignore_patterns("br-*", "summary.json"))
