@@ -11,6 +11,12 @@ and the experiments train them). ``""`` is the default best response. Examples:
     python benchmarks/config_ab.py "shuffle=sort" "shuffle=feistel"
     python benchmarks/config_ab.py "algo=zacl,shuffle=sort" "algo=zacl,shuffle=feistel"
 
+A setting whose key starts with ``xla_`` is an XLA compiler option, not a config key: the
+variant's iteration is compiled with it (``compile(compiler_options=...)``), so XLA's own
+choices can be compared in one process too (in its value, ``+`` stands for a comma):
+
+    python benchmarks/config_ab.py algo=zacl "algo=zacl,xla_cpu_experimental_ynn_fusion_type="
+
 Every variant is compiled first, then the rounds take turns over the variants; each figure
 is the best of 2 x 3 back-to-back iterations. It prints both CPU time (the process's, all
 threads; steadier than wall time when other work shares the machine) and wall time.
@@ -34,6 +40,9 @@ def build(env: str, spec: str):
     from zacl.train import Run
 
     sets = [s for s in spec.split(",") if s]
+    xla = dict(s.split("=", 1) for s in sets if s.startswith("xla_"))
+    xla = {k: v.replace("+", ",") for k, v in xla.items()}
+    sets = [s for s in sets if not s.startswith("xla_")]
     if sets and sets[0].startswith("algo="):
         cfg = apply_overrides(TrainConfig.for_env(env, sets[0][5:]), sets[1:])
         frozen = None
@@ -45,7 +54,8 @@ def build(env: str, spec: str):
     tr = Run(cfg, 1, 10**12, out="", frozen=frozen).trainer
     ts = jax.jit(tr.init)(jax.random.PRNGKey(0))
     ts = jax.block_until_ready(jax.jit(lambda s: tr.iterate_many(s, 3)[0])(ts))
-    return jax.jit(tr.iterate), ts
+    fn = jax.jit(tr.iterate)
+    return (fn.lower(ts).compile(compiler_options=xla) if xla else fn), ts
 
 
 def main() -> None:
