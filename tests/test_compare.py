@@ -711,3 +711,37 @@ def test_keep_results_copies_atomically_mirrors_runs_and_restores_whole_runs(tmp
     make_run(runs / "claim" / "mappo", algo="mappo", checkpoint_npz=b"x")
     (runs / "lane.log").write_text("a log beside the comparisons\n")
     assert keep.comparisons(str(runs)) == ["t"]
+
+
+def test_cross_br_replays_each_record_and_plays_every_response_against_every_policy(
+        tmp_path, capsys):
+    """benchmarks/cross_br.py: every finished response (each seed) against every frozen
+    policy; each response replayed against its own policy with its evaluation's keys gives
+    exactly its recorded figure (else it refuses), and 'own' is the table's figure."""
+    from zacl.experiments.table1 import table1
+
+    cross = _bench_module("cross_br")
+    out, rep = tmp_path / "t", tmp_path / "x"
+    res = table1(str(out), steps=320, seeds=2, br_mult=1.0, br_max_mult=1.0, br_seeds=1,
+                 methods=["fsp"], overrides=TINY + ["groups=2", "snapshot_every=1"],
+                 progress=False, log=lambda *a: None)
+    args = [str(out), "--out", str(rep), "--screen", "8", "--top", "2", "--chunk", "3"]
+    assert cross.main(args) == 0
+    got = json.loads((rep / "cross.json").read_text())
+    assert len(got["responders"]) == 2 * 2  # 2 responses x 2 training seeds
+    assert got["replay_max_diff"] <= 1e-3
+    table = {(r["key"], r["policy"]): r["per_seed"] for r in res["rows"]}
+    assert {(p["method"], p["policy"]) for p in got["policies"]} == set(table)
+    for p in got["policies"]:
+        own = [s["own"] for s in p["per_seed"]]
+        assert own == pytest.approx(table[(p["method"], p["policy"])])
+        assert p["max_mean"] >= max(p["own_mean"], p["cross_mean"]) - 1e-9
+        assert len(p["per_seed"][0]["screen_top"]) == 2
+    assert "| fsp | mixture |" in (rep / "cross.md").read_text()
+    # a record that does not match its response: refused, not reported
+    rec_path = out / "fsp" / "br-latest-0" / "exploit.json"
+    rec = json.loads(rec_path.read_text())
+    rec["per_seed"][1] += 5.0
+    rec_path.write_text(json.dumps(rec))
+    with pytest.raises(SystemExit, match="its record says"):
+        cross.main(args)
