@@ -457,7 +457,9 @@ def test_table1_end_to_end_strongest_of_several_best_responses(tmp_path):
     for r in rows.values():
         per = np.array(r["per_br_seed"])
         assert per.shape == (2, 2)  # (BR seeds, training seeds)
-        assert r["per_seed"] == per.max(axis=0).tolist()  # the strongest BR per seed
+        assert r["own_per_seed"] == per.max(axis=0).tolist()  # the strongest BR per seed
+        # and with cross-play, the larger of that and the best other response
+        assert r["per_seed"] == np.maximum(per.max(axis=0), r["cross_per_seed"]).tolist()
         assert r["ci"][0] <= r["mean"] <= r["ci"][1]
         assert r["br_samples"] >= r["samples"]  # br_mult 1: as many as the method's own
     assert "mixture" in rows[("fsp", "mixture")]["frozen_policy"]
@@ -713,35 +715,53 @@ def test_keep_results_copies_atomically_mirrors_runs_and_restores_whole_runs(tmp
     assert keep.comparisons(str(runs)) == ["t"]
 
 
-def test_cross_br_replays_each_record_and_plays_every_response_against_every_policy(
-        tmp_path, capsys):
-    """benchmarks/cross_br.py: every finished response (each seed) against every frozen
-    policy; each response replayed against its own policy with its evaluation's keys gives
-    exactly its recorded figure (else it refuses), and 'own' is the table's figure."""
-    from zacl.experiments.table1 import table1
+def test_table1_cross_plays_every_response_against_every_frozen_policy(tmp_path):
+    """zacl table1's cross-play (zacl.experiments.crossplay): per training seed the larger of
+    the row's own strongest response and the best of every response of the table against
+    it; cached; each response first replayed against its own policy with its evaluation's
+    keys must give its record exactly (a tampered record is refused, not reported).
+    benchmarks/cross_br.py gives the same own figures from the same directories."""
+    from zacl.experiments.crossplay import CROSS_KEY, CrossPlayError
+    from zacl.experiments.responses import strongest
+    from zacl.experiments.table1 import CROSS_FILE, table1
 
+    out = tmp_path / "t"
+    kw = dict(steps=320, seeds=2, br_mult=1.0, br_max_mult=1.0, br_seeds=1, methods=["fsp"],
+              overrides=TINY + ["groups=2", "snapshot_every=1"], progress=False)
+    logs = []
+    res = table1(str(out), **kw, log=logs.append)
+    assert any(m.startswith("cross-play: 2 best responses against 2") for m in logs), logs
+    assert CROSS_KEY != 20_000  # fresh keys, not the records' own evaluation's
+    rows = {r["policy"]: r for r in res["rows"]}
+    assert set(rows) == {"mixture", "latest"}
+    for pol, r in rows.items():
+        rec = json.loads((out / "fsp" / f"br-{pol}-0" / "exploit.json").read_text())
+        assert r["own_per_seed"] == strongest([rec])["max_br"]
+        assert len(r["cross_per_seed"]) == 2 and len(r["cross_by"]) == 2
+        assert r["per_seed"] == [max(a, b) for a, b in zip(r["own_per_seed"],
+                                                           r["cross_per_seed"], strict=True)]
+        assert r["mean"] == pytest.approx(np.mean(r["per_seed"]))
+        assert all("/fsp/br-" in b for b in r["cross_by"])
+    md = (out / "table1.md").read_text()
+    assert "own responses only" in md and "cross-play's best" in md
+    assert md.count("| FSP") == 2 and "fsp/br-" in md
+    # run again: nothing trained, nothing played again, the same table
+    again_log = []
+    again = table1(str(out), **kw, log=again_log.append)
+    assert not any("cross-play" in m for m in again_log), again_log
+    assert [r["per_seed"] for r in again["rows"]] == [r["per_seed"] for r in res["rows"]]
+    # the benchmark over the same directory: the same own figures
     cross = _bench_module("cross_br")
-    out, rep = tmp_path / "t", tmp_path / "x"
-    res = table1(str(out), steps=320, seeds=2, br_mult=1.0, br_max_mult=1.0, br_seeds=1,
-                 methods=["fsp"], overrides=TINY + ["groups=2", "snapshot_every=1"],
-                 progress=False, log=lambda *a: None)
-    args = [str(out), "--out", str(rep), "--screen", "8", "--top", "2", "--chunk", "3"]
-    assert cross.main(args) == 0
-    got = json.loads((rep / "cross.json").read_text())
-    assert len(got["responders"]) == 2 * 2  # 2 responses x 2 training seeds
-    assert got["replay_max_diff"] <= 1e-3
-    table = {(r["key"], r["policy"]): r["per_seed"] for r in res["rows"]}
-    assert {(p["method"], p["policy"]) for p in got["policies"]} == set(table)
-    for p in got["policies"]:
-        own = [s["own"] for s in p["per_seed"]]
-        assert own == pytest.approx(table[(p["method"], p["policy"])])
-        assert p["max_mean"] >= max(p["own_mean"], p["cross_mean"]) - 1e-9
-        assert len(p["per_seed"][0]["screen_top"]) == 2
-    assert "| fsp | mixture |" in (rep / "cross.md").read_text()
-    # a record that does not match its response: refused, not reported
+    assert cross.main([str(out), "--out", str(tmp_path / "x"), "--screen", "8", "--top",
+                       "1"]) == 0
+    got = json.loads((tmp_path / "x" / "cross.json").read_text())
+    assert {p["policy"]: p["own"] for p in got["policies"]} == \
+        {p: r["own_per_seed"] for p, r in rows.items()}
+    # a record that does not match its response: refused
     rec_path = out / "fsp" / "br-latest-0" / "exploit.json"
     rec = json.loads(rec_path.read_text())
     rec["per_seed"][1] += 5.0
     rec_path.write_text(json.dumps(rec))
-    with pytest.raises(SystemExit, match="its record says"):
-        cross.main(args)
+    assert (out / CROSS_FILE).is_file()
+    with pytest.raises(CrossPlayError, match="its record says"):
+        table1(str(out), **kw, log=lambda *a: None)

@@ -308,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
         "or --env (seeds vmapped), freeze each prey (FSP and PFSP both as their "
         "latest policy and as their pool's mixture), train --br-seeds MAPPO best "
         "responses against it for --br-mult times the method's own training samples, "
+        "check each prey against every other method's responses too (cross-play), "
         "and write DIR/table1.md (strongest best response per seed, mean and 95% "
         "bootstrap interval, ZACL against every method), DIR/table1.json, "
         "DIR/table1.png and DIR/curves.png. Running the same command again resumes "
@@ -341,6 +342,10 @@ def build_parser() -> argparse.ArgumentParser:
     tb.add_argument("--out", required=True, metavar="DIR", help="output directory")
     tb.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override for every method's training (as zacl train --set)")
+    tb.add_argument("--no-cross-play", action="store_true",
+                    help="do not check each frozen prey against every other method's best "
+                    "responses once all are done (inference only, minutes; see "
+                    "docs/zerosum.md)")
     tb.add_argument("--no-progress", action="store_true", help="do not show progress bars")
 
     cp = sub.add_parser(
@@ -634,7 +639,8 @@ def _table1(args) -> int:
         validate(apply_overrides(TrainConfig(), args.set))
         table1(args.out, steps=steps, seeds=seeds, br_mult=args.br_mult,
                br_max_mult=args.br_max_mult, br_seeds=args.br_seeds, methods=methods,
-               overrides=args.set, env=args.env, progress=not args.no_progress)
+               overrides=args.set, env=args.env, progress=not args.no_progress,
+               cross=not args.no_cross_play)
 
     return _experiment(prog, args.out, run, lambda: format_table(args.out),
                        "table1.md, table1.json, table1.png, curves.png")

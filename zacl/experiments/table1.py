@@ -7,6 +7,12 @@ teams against it, each for ``br_mult`` times the method's own training samples (
 best responses get 3x as many as the others'), each evaluated on 1000 episodes per seed
 (:mod:`zacl.evaluation.exploit`). Per training seed the strongest best response counts
 (the exploitability is a maximum over responses; a weak one only bounds it from below).
+Once every method is done, each frozen policy is also played against every other response
+the table trained (cross-play, :mod:`zacl.experiments.crossplay`; off with
+``cross=False``): per training seed the larger of its own strongest response and the best
+of the others, re-evaluated on fresh episodes, is the figure; its own responses' figure is
+kept beside it. (The table of 2026-12-18 found a PFSP prey whose own responses reached 324
+and an FSP response 444.)
 
 The frozen prey is what the method outputs: the latest policy for ZACL, self-play, R-NaD
 and PFSP (PFSP, as in AlphaStar's league, trains a main agent against a prioritised pool
@@ -41,6 +47,8 @@ from __future__ import annotations
 import json
 import os
 import time
+
+import numpy as np
 
 from zacl.config import (
     SCHEMES,
@@ -197,7 +205,7 @@ def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 3, br_mult: float 
            br_seeds: int = 3, methods: list[str] | None = None,
            overrides: list[str] | None = None, env: str = "predator-prey", team: str = "prey",
            progress: bool = True, log=print,
-           br_max_mult: float = DEFAULT_BR_MAX_MULT) -> dict:
+           br_max_mult: float = DEFAULT_BR_MAX_MULT, cross: bool = True) -> dict:
     from zacl.train import train
 
     chosen = [m for m in METHODS if methods is None or m[0] in methods]
@@ -237,7 +245,62 @@ def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 3, br_mult: float 
                       "br_seeds": br_seeds, "seeds": seeds,
                       "overrides": list(overrides or []), "rows": rows}
             _write(out, result)  # after every method, so partial results can be read
+        if cross and len(rows) > 1:
+            _cross_check(out, plans, rows, team, br_seeds, log)
+            _write(out, result)
         return result
+
+
+CROSS_FILE = "crossplay.json"
+
+
+def _cross_check(out, plans, rows, team, br_seeds, log):
+    """Every row's figure checked against every response of the table
+    (:mod:`zacl.experiments.crossplay`): per training seed the larger of the row's own
+    strongest response and the best re-evaluated response of any method. The own figures
+    stay in ``own_*``; the result is cached in ``OUT/crossplay.json`` (keyed by every
+    response's record) so a finished table is not played again."""
+    from zacl.experiments.crossplay import cross_play, record_key
+    from zacl.experiments.stats import bootstrap_ci
+
+    by_key = {p["key"]: p for p in plans}
+    dirs, targets = [], []
+    for r in rows:
+        run_dir = by_key[r["key"]]["run_dir"]
+        own = []
+        for k in range(br_seeds):
+            own.append(len(dirs))
+            dirs.append(_br_dir(run_dir, r["policy"], k))
+        targets.append((run_dir, r["policy"], own))
+    key = []
+    for d in dirs:
+        with open(os.path.join(d, "exploit.json")) as fh:
+            key.append(record_key(json.load(fh)))
+    path = os.path.join(out, CROSS_FILE)
+    res = None
+    if os.path.isfile(path):
+        with open(path) as fh:
+            kept = json.load(fh)
+        if kept.get("key") == key and kept.get("targets") == [list(t) for t in targets]:
+            res = kept["result"]
+    if res is None:
+        log(f"cross-play: {len(dirs)} best responses against {len(targets)} frozen "
+            f"{team} policies")
+        res = cross_play(dirs, targets, log=log)
+        tmp = path + ".tmp"
+        with open(tmp, "w") as fh:
+            json.dump({"key": key, "targets": [list(t) for t in targets], "result": res}, fh,
+                      indent=2)
+        os.replace(tmp, path)
+    for r, c in zip(rows, res, strict=True):
+        own = list(r.get("own_per_seed", r["per_seed"]))
+        cross = [s["cross"] for s in c["per_seed"]]
+        best = [max(a, b) for a, b in zip(own, cross, strict=True)]
+        lo, hi = bootstrap_ci(best)
+        r.update(own_per_seed=own, own_mean=float(np.mean(own)),
+                 own_ci=list(bootstrap_ci(own)), cross_per_seed=cross,
+                 cross_by=[s["by"] for s in c["per_seed"]], per_seed=best,
+                 mean=float(np.mean(best)), ci=[lo, hi], std=float(np.std(best)))
 
 
 def _rank(values):
@@ -294,18 +357,39 @@ def _write(out: str, result: dict) -> None:
         "own output (the first row of a method). " + (
             "Paper: 15M samples, 3 seeds, mean (std)." if result["env"] == PAPER_ENV else
             f"The paper has no numbers for {result['env']}."),
+    ]
+    crossed = all("own_mean" in r for r in rows) and len(rows) > 1
+    if crossed:
+        lines[-1] += (
+            " Cross-play: every row's figure is also checked against every other response "
+            "of the table (each response's seeds screened on 200 episodes against each "
+            "training seed's frozen policy, the best 3 re-evaluated on 1000 fresh "
+            "episodes); per training seed the larger of the row's own strongest response "
+            "and that re-evaluation counts ('ours'), the row's own responses alone are in "
+            "'own responses only', and 'cross-play's best' names where the best "
+            "re-evaluated response came from.")
+    own_col = " own responses only |" if crossed else ""
+    lines += [
         "",
-        "| method | frozen policy | ours: mean [95% CI] | rank | paper | paper rank | samples "
-        "| BR steps | BRs still improving |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| method | frozen policy | ours: mean [95% CI] |" + own_col + " rank | paper | "
+        "paper rank | samples | BR steps | BRs still improving |" +
+        (" cross-play's best |" if crossed else ""),
+        "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if crossed else ""),
     ]
     for i, r in enumerate(rows):
         paper = "-" if r["paper"] is None else f"{r['paper']:.1f} ({r['paper_std']:.1f})"
         prank = "-" if i not in paper_rank else f"{paper_rank[i]} (ours {ours_sub[i]})"
+        own = (f" {r['own_mean']:.1f} [{r['own_ci'][0]:.1f}, {r['own_ci'][1]:.1f}] |"
+               if crossed else "")
+        by = ""
+        if crossed:
+            src = [os.path.basename(os.path.dirname(b.split("[")[0])) + "/" +
+                   os.path.basename(b.split("[")[0]) for b in r["cross_by"]]
+            by = " " + ", ".join(dict.fromkeys(src)) + " |"
         lines.append(f"| {r['method']} | {r['frozen_policy']} | {r['mean']:.1f} "
-                     f"[{r['ci'][0]:.1f}, {r['ci'][1]:.1f}] | {ours.get(i, '-')} | {paper} | "
-                     f"{prank} | {r['samples']:,} | {_br_samples(r)} | "
-                     f"{r['still_improving']}/{r['br_seeds']} |")
+                     f"[{r['ci'][0]:.1f}, {r['ci'][1]:.1f}] |{own} {ours.get(i, '-')} | "
+                     f"{paper} | {prank} | {r['samples']:,} | {_br_samples(r)} | "
+                     f"{r['still_improving']}/{r['br_seeds']} |{by}")
     agree = [rows[i]["method"] for i in with_paper if paper_rank[i] == ours_sub[i]]
     lines += ["", f"Methods whose rank among the paper's six matches the paper's: "
               f"{', '.join(agree) if agree else 'none'}."]
