@@ -25,14 +25,21 @@ import sys
 import numpy as np
 
 
-def finished_responses(table_dirs):
-    """{(method dir, policy): [response dirs]} of every best response with an exploit.json."""
+def finished_responses(table_dirs, log=print):
+    """{(method dir, policy): [response dirs]} of every best response with an exploit.json,
+    less those being trained on now (``crossplay.matches_record``)."""
+    from zacl.experiments.crossplay import matches_record
+
     out = {}
     for t in table_dirs:
         for d in sorted(glob.glob(os.path.join(t, "*", "br-*-*"))):
-            if os.path.isfile(os.path.join(d, "exploit.json")):
-                policy = os.path.basename(d).split("-")[1]
-                out.setdefault((os.path.dirname(d), policy), []).append(d)
+            if not os.path.isfile(os.path.join(d, "exploit.json")):
+                continue
+            if not matches_record(d):
+                log(f"{d}: being trained on (or unreadable), left out")
+                continue
+            policy = os.path.basename(d).split("-")[1]
+            out.setdefault((os.path.dirname(d), policy), []).append(d)
     return out
 
 
@@ -74,7 +81,8 @@ def main(argv=None) -> int:
         cross = np.array([s["cross"] for s in c["per_seed"]])
         best = np.maximum(cross, own)
         lo, hi = bootstrap_ci(best)
-        src = sorted({"/".join(s["by"].split("[")[0].split(os.sep)[-2:]) for s in c["per_seed"]})
+        src = sorted({"/".join(s["by"].rsplit("[", 1)[0].split(os.sep)[-2:])
+                      for s in c["per_seed"]})
         report.append({"method": method, "policy": policy, "frozen": c["frozen"],
                        "own": list(own), "cross": cross.tolist(), "per_seed": c["per_seed"],
                        "own_mean": float(np.mean(own)), "cross_mean": float(cross.mean()),

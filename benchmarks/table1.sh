@@ -50,9 +50,17 @@ if [ "$ACTION" = merge ]; then
   exit $?
 fi
 
+# a lane holds only some of the methods: the cross-play over every response (zacl table1
+# once all its methods are done) belongs to the merged table, not to a lane's (a checkout
+# from before cross-play has no such option, and does none)
+LANE_ARGS=""
+if "$ZACL" table1 --help 2>/dev/null | grep -q -- --no-cross-play; then
+  LANE_ARGS="--no-cross-play"
+fi
+
 lane() {
   local n=$1 methods=$2 other=$(( 3 - $1 ))
-  local cmds="rm -f '$OUT-lane$n/done'; '$ZACL' table1 $ARGS --methods $methods \
+  local cmds="rm -f '$OUT-lane$n/done'; '$ZACL' table1 $ARGS $LANE_ARGS --methods $methods \
 --out '$OUT-lane$n' --no-progress || exit \$?; touch '$OUT-lane$n/done'; \
 if [ -e '$OUT-lane$other/done' ]; then $merge_cmd; fi"
   start_lane table1 "$n" "$RUNS/table1-lane-$n.log" "$cmds"

@@ -10,8 +10,10 @@ results, and an estimate of the hours left in each lane at the rates seen.
 A finished best response's "return" is its evaluation (``exploit.json``: 1000 episodes per
 training seed), averaged over the frozen run's training seeds; it is one best-response
 seed's figure. Once every best-response seed of a frozen policy is done, a "table" line
-gives what Table 1 will report for it: per training seed the strongest response, their mean
-and 95% bootstrap interval (``responses.strongest``, the function ``zacl table1`` uses). A best
+gives what Table 1 reports for it as "own responses only": per training seed the strongest
+response, their mean and 95% bootstrap interval (``responses.strongest``, the function
+``zacl table1`` uses). The merged table's figure may be higher, from cross-play
+(``benchmarks/cross_br.py`` shows it for the finished responses). A best
 response still improving at the end of its budget trains on (``--br-max-mult``); the
 estimate counts only the budget asked (``--br-mult``), so it is a lower bound then.
 

@@ -718,12 +718,15 @@ def test_keep_results_copies_atomically_mirrors_runs_and_restores_whole_runs(tmp
 def test_table1_cross_plays_every_response_against_every_frozen_policy(tmp_path):
     """zacl table1's cross-play (zacl.experiments.crossplay): per training seed the larger of
     the row's own strongest response and the best of every response of the table against
-    it; cached; each response first replayed against its own policy with its evaluation's
-    keys must give its record exactly (a tampered record is refused, not reported).
+    it, the best chosen by screening and re-evaluated on fresh keys (replayed here); cached;
+    each response first replayed against its own policy with its evaluation's keys must
+    give its record (a tampered record: cross-play is left out and the table says why).
     benchmarks/cross_br.py gives the same own figures from the same directories."""
-    from zacl.experiments.crossplay import CROSS_KEY, CrossPlayError
+    from zacl.evaluation.exploit import frozen_policy
+    from zacl.experiments.crossplay import Responders, final_key
     from zacl.experiments.responses import strongest
     from zacl.experiments.table1 import CROSS_FILE, table1
+    from zacl.train import load_run, load_state
 
     out = tmp_path / "t"
     kw = dict(steps=320, seeds=2, br_mult=1.0, br_max_mult=1.0, br_seeds=1, methods=["fsp"],
@@ -731,17 +734,37 @@ def test_table1_cross_plays_every_response_against_every_frozen_policy(tmp_path)
     logs = []
     res = table1(str(out), **kw, log=logs.append)
     assert any(m.startswith("cross-play: 2 best responses against 2") for m in logs), logs
-    assert CROSS_KEY != 20_000  # fresh keys, not the records' own evaluation's
     rows = {r["policy"]: r for r in res["rows"]}
     assert set(rows) == {"mixture", "latest"}
     for pol, r in rows.items():
         rec = json.loads((out / "fsp" / f"br-{pol}-0" / "exploit.json").read_text())
         assert r["own_per_seed"] == strongest([rec])["max_br"]
-        assert len(r["cross_per_seed"]) == 2 and len(r["cross_by"]) == 2
         assert r["per_seed"] == [max(a, b) for a, b in zip(r["own_per_seed"],
                                                            r["cross_per_seed"], strict=True)]
         assert r["mean"] == pytest.approx(np.mean(r["per_seed"]))
-        assert all("/fsp/br-" in b for b in r["cross_by"])
+    # the selection, replayed: the top 3 of the screening re-evaluated as one batch on the
+    # final keys, the best of them reported
+    kept = json.loads((out / CROSS_FILE).read_text())
+    # the responders in the table's order: each row's responses (one each here)
+    resp = Responders([os.path.join(t[0], f"br-{t[1]}-0") for t in kept["targets"]])
+    run = load_run(str(out / "fsp"))
+    ts, _ = load_state(run)
+    for (_dir, pol, _own), c in zip(kept["targets"], kept["result"], strict=True):
+        params, weights, _ = frozen_policy(run, ts, 1, pol)
+        for s, got in enumerate(c["per_seed"]):
+            scr = np.array(got["screen"])
+            assert len(scr) == 4  # 2 responses x 2 seeds
+            want_top = [resp.names[i] for i in np.argsort(-scr, kind="stable")[:3]]
+            assert got["top"] == want_top
+            assert min(scr[[resp.names.index(n) for n in got["top"]]]) == \
+                sorted(scr)[-3]  # the strongest three, not the weakest
+            fp = jax.tree.map(lambda x, s=s: x[s], params)
+            final = resp.play(final_key(s), fp, np.asarray(weights[s]),
+                              [resp.names.index(n) for n in got["top"]], 1000).mean(axis=1)
+            assert final.tolist() == pytest.approx(got["final"], rel=1e-5)
+            assert got["cross"] == max(got["final"])
+            assert got["by"] == got["top"][int(np.argmax(got["final"]))]
+            assert rows[pol]["cross_by"][s] == got["by"]
     md = (out / "table1.md").read_text()
     assert "own responses only" in md and "cross-play's best" in md
     assert md.count("| FSP") == 2 and "fsp/br-" in md
@@ -757,11 +780,14 @@ def test_table1_cross_plays_every_response_against_every_frozen_policy(tmp_path)
     got = json.loads((tmp_path / "x" / "cross.json").read_text())
     assert {p["policy"]: p["own"] for p in got["policies"]} == \
         {p: r["own_per_seed"] for p, r in rows.items()}
-    # a record that does not match its response: refused
+    # a record that does not match its response: no cross-play, and the table says why
     rec_path = out / "fsp" / "br-latest-0" / "exploit.json"
     rec = json.loads(rec_path.read_text())
     rec["per_seed"][1] += 5.0
     rec_path.write_text(json.dumps(rec))
-    assert (out / CROSS_FILE).is_file()
-    with pytest.raises(CrossPlayError, match="its record says"):
-        table1(str(out), **kw, log=lambda *a: None)
+    bad_log = []
+    bad = table1(str(out), **kw, log=bad_log.append)
+    assert any("cross-play not done: CrossPlayError" in m and "its record says" in m
+               for m in bad_log), bad_log
+    assert all("own_mean" not in r for r in bad["rows"])
+    assert "was not done: CrossPlayError" in (out / "table1.md").read_text()

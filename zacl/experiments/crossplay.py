@@ -35,55 +35,119 @@ import numpy as np
 #: the evaluation keys of :func:`zacl.evaluation.exploit.exploit` (seed s: 20000 + s)
 EXPLOIT_KEY = 20_000
 CROSS_KEY = 50_000
+#: how close (relative, or absolute below 1) a replayed record must come to its figure
+REPLAY_RTOL = 1e-3
+#: the defaults of :func:`cross_play`, part of ``zacl table1``'s cache key
+SCREEN, TOP, EPISODES = 200, 3, 1000
 
 
 class CrossPlayError(RuntimeError):
     """A response replayed against its own frozen policy does not give its record."""
 
 
-def _load_responders(br_dirs):
-    import jax
+class Responders:
+    """Every seed of every response in ``dirs`` (responder ``first[i] + s`` is seed ``s`` of
+    response ``i``), stacked, with :meth:`play` to set them against a frozen side."""
 
-    from zacl.train import load_run, load_state
+    def __init__(self, dirs):
+        import jax
+        import jax.numpy as jnp
 
-    params, names, recs, first, trainer, br_team = [], [], [], [], None, None
-    for d in br_dirs:
+        from zacl.train import load_run, load_state
+
+        params, self.names, self.recs, self.first = [], [], [], []
+        self.trainer = self.br_team = None
+        for d in dirs:
+            with open(os.path.join(d, "exploit.json")) as fh:
+                rec = json.load(fh)
+            run = load_run(d)
+            ts, meta = load_state(run)
+            if int(meta.get("env_steps", -1)) != int(rec["br_steps"]):
+                raise CrossPlayError(f"{d}: its checkpoint is at {meta.get('env_steps'):,} "
+                                     f"steps, its record at {int(rec['br_steps']):,}: it is "
+                                     "being trained on, not the response the record "
+                                     "evaluated")
+            b = run.env.team_names.index(rec["br_team"])
+            if self.br_team is None:
+                self.trainer, self.br_team = run.trainer, b
+            elif b != self.br_team:
+                raise CrossPlayError(f"{d}: responds as {rec['br_team']}, the others as "
+                                     f"{run.env.team_names[self.br_team]}")
+            seeds = ts.actor_params[b]
+            self.first.append(len(self.names))
+            self.recs.append(rec)
+            for s in range(jax.tree.leaves(seeds)[0].shape[0]):
+                params.append(jax.tree.map(lambda x, s=s: x[s], seeds))
+                self.names.append(f"{d}[seed {s}]")
+        self.stacked = jax.tree.map(lambda *x: jnp.stack(x), *params)
+
+    def play(self, key, frozen_p, frozen_w, idx, n_ep):
+        """(len(idx), n_ep) returns of responders ``idx`` against one seed's frozen side
+        (params with a leading member axis, weights), which draws its member per episode
+        as :func:`zacl.evaluation.exploit.exploit`'s evaluation does."""
+        import jax
+        import jax.numpy as jnp
+
+        from zacl.evaluation.play import make_matchup
+
+        total = len(idx) * n_ep
+        w = np.asarray(frozen_w, np.float64)
+        slots = jax.random.choice(jax.random.fold_in(key, 1), w.shape[0], (total,),
+                                  p=jnp.asarray(w / w.sum()))
+        fr = jax.tree.map(lambda x: x[slots], frozen_p)
+        rows = jnp.repeat(jnp.asarray(idx), n_ep)
+        br = jax.tree.map(lambda x: x[rows], self.stacked)
+        pair = (br, fr) if self.br_team == 0 else (fr, br)
+        ret = make_matchup(self.trainer, total)(key, *pair)
+        return np.asarray(ret)[:, self.br_team].reshape(len(idx), n_ep)
+
+
+def matches_record(d: str) -> bool:
+    """Whether the response in ``d`` is the one its ``exploit.json`` evaluated: not locked
+    by a process and its checkpoint at the record's step count (one being trained on
+    further is not)."""
+    from zacl.rundir import is_locked
+    from zacl.train import load_run, read_checkpoint
+
+    try:
         with open(os.path.join(d, "exploit.json")) as fh:
             rec = json.load(fh)
-        run = load_run(d)
-        ts, _ = load_state(run)
-        b = run.env.team_names.index(rec["br_team"])
-        if br_team is None:
-            trainer, br_team = run.trainer, b
-        elif b != br_team:
-            raise CrossPlayError(f"{d}: responds as {rec['br_team']}, the others as "
-                                 f"{run.env.team_names[br_team]}")
-        seeds = ts.actor_params[b]
-        first.append(len(names))
-        recs.append(rec)
-        for s in range(jax.tree.leaves(seeds)[0].shape[0]):
-            params.append(jax.tree.map(lambda x, s=s: x[s], seeds))
-            names.append(f"{d}[seed {s}]")
-    stacked = jax.tree.map(lambda *x: jax.numpy.stack(x), *params)
-    return stacked, names, recs, first, trainer, br_team
+        _, meta = read_checkpoint(load_run(d))
+    except (OSError, ValueError, RuntimeError):
+        return False
+    return not is_locked(d) and int(meta.get("env_steps", -1)) == int(rec["br_steps"])
+
+
+def final_key(seed: int):
+    """The key of the fresh re-evaluation against training seed ``seed`` (its screening
+    uses ``fold_in(screen_key(seed), chunk start)``)."""
+    import jax
+
+    return jax.random.fold_in(screen_key(seed), 10_000)
+
+
+def screen_key(seed: int):
+    import jax
+
+    return jax.random.PRNGKey(CROSS_KEY + 7 * seed)
 
 
 def cross_play(br_dirs: list[str], targets: list[tuple[str, str, list[int]]],
-               screen: int = 200, top: int = 3, episodes: int = 1000, chunk: int = 20,
+               screen: int = SCREEN, top: int = TOP, episodes: int = EPISODES, chunk: int = 20,
                log=print) -> list[dict]:
     """Every response in ``br_dirs`` (best-response run directories with an
     ``exploit.json``) against every frozen policy in ``targets``: ``(run_dir, policy,
     own)`` with ``own`` the indices into ``br_dirs`` of that policy's own responses (each is
     replayed as a check, see the module docstring).
 
-    Returns per target ``{"run", "policy", "frozen", "per_seed": [{"cross", "by",
-    "screen_top"}]}``: per training seed the best fresh re-evaluation and which responder
-    (``DIR[seed s]``) made it."""
+    Returns per target ``{"run", "policy", "frozen", "per_seed": [{"cross", "by", "top",
+    "final", "screen"}]}``: per training seed the best fresh re-evaluation (``cross``), the
+    responder (``DIR[seed s]``) that made it, the ``top`` responders re-evaluated (on
+    :func:`final_key`, in that order, as one batch) with their ``final`` figures, and
+    every responder's screening figure."""
     import jax
-    import jax.numpy as jnp
 
     from zacl.evaluation.exploit import frozen_policy
-    from zacl.evaluation.play import make_matchup
     from zacl.train import load_run, load_state
 
     if episodes < 1000:
@@ -92,27 +156,14 @@ def cross_play(br_dirs: list[str], targets: list[tuple[str, str, list[int]]],
         raise ValueError("screen, top and chunk must be >= 1")
     if not br_dirs:
         raise ValueError("cross_play needs at least one best response")
-    stacked, names, recs, first, trainer, br_team = _load_responders(br_dirs)
-    n_resp = len(names)
-
-    def play_against(key, frozen_p, frozen_w, idx, n_ep):
-        """(len(idx), n_ep) returns of responders ``idx`` against one seed's frozen side,
-        which draws its member per episode as exploit's evaluation does."""
-        total = len(idx) * n_ep
-        slots = jax.random.choice(jax.random.fold_in(key, 1), frozen_w.shape[0], (total,),
-                                  p=jnp.asarray(frozen_w / frozen_w.sum()))
-        fr = jax.tree.map(lambda x: x[slots], frozen_p)
-        rows = jnp.repeat(jnp.asarray(idx), n_ep)
-        br = jax.tree.map(lambda x: x[rows], stacked)
-        pair = (br, fr) if br_team == 0 else (fr, br)
-        ret = make_matchup(trainer, total)(key, *pair)
-        return np.asarray(ret)[:, br_team].reshape(len(idx), n_ep)
+    resp = Responders(br_dirs)
+    names, recs, first, n_resp = resp.names, resp.recs, resp.first, len(resp.names)
 
     out = []
     for run_dir, policy, own in targets:
         run = load_run(run_dir)
         ts, _ = load_state(run)
-        params, weights, label = frozen_policy(run, ts, 1 - br_team, policy)
+        params, weights, label = frozen_policy(run, ts, 1 - resp.br_team, policy)
         per_seed = []
         for s in range(weights.shape[0]):
             fp = jax.tree.map(lambda x, s=s: x[s], params)
@@ -122,25 +173,24 @@ def cross_play(br_dirs: list[str], targets: list[tuple[str, str, list[int]]],
                 if s >= len(rec["per_seed"]):
                     raise CrossPlayError(f"{br_dirs[i]}: has {len(rec['per_seed'])} seeds, "
                                          f"{run_dir} more")
-                got = float(play_against(jax.random.PRNGKey(EXPLOIT_KEY + s), fp, fw,
-                                         [first[i] + s], int(rec["episodes_per_seed"])).mean())
+                got = float(resp.play(jax.random.PRNGKey(EXPLOIT_KEY + s), fp, fw,
+                                      [first[i] + s], int(rec["episodes_per_seed"])).mean())
                 want = float(rec["per_seed"][s])
-                if abs(got - want) > 1e-3 * max(1.0, abs(want)):
+                if abs(got - want) > REPLAY_RTOL * max(1.0, abs(want)):
                     raise CrossPlayError(
                         f"{names[first[i] + s]}: replayed against its own frozen policy it "
                         f"returns {got:.3f}, its record says {want:.3f}: the responders or the "
                         "frozen policies are not the ones evaluated")
-            key = jax.random.PRNGKey(CROSS_KEY + 7 * s)
             scr = np.concatenate([
-                play_against(jax.random.fold_in(key, c), fp, fw,
-                             list(range(c, min(c + chunk, n_resp))), screen)
+                resp.play(jax.random.fold_in(screen_key(s), c), fp, fw,
+                          list(range(c, min(c + chunk, n_resp))), screen)
                 for c in range(0, n_resp, chunk)]).mean(axis=1)
             best_k = np.argsort(-scr, kind="stable")[:top]
-            final = play_against(jax.random.fold_in(key, 10_000), fp, fw, list(best_k),
-                                 episodes).mean(axis=1)
+            final = resp.play(final_key(s), fp, fw, list(best_k), episodes).mean(axis=1)
             b = int(np.argmax(final))
             per_seed.append({"cross": float(final[b]), "by": names[int(best_k[b])],
-                             "screen_top": {names[int(i)]: float(scr[i]) for i in best_k}})
+                             "top": [names[int(i)] for i in best_k],
+                             "final": final.tolist(), "screen": scr.tolist()})
             log(f"  cross-play: {run_dir} ({policy}) seed {s}: {final[b]:.1f} by "
                 f"{names[int(best_k[b])]}")
         out.append({"run": run_dir, "policy": policy, "frozen": label, "per_seed": per_seed})
@@ -153,4 +203,5 @@ def record_key(rec: dict) -> list:
             int(rec["config"]["seed"])]
 
 
-__all__ = ["CrossPlayError", "cross_play", "record_key"]
+__all__ = ["CrossPlayError", "Responders", "cross_play", "final_key", "matches_record",
+           "record_key", "screen_key"]

@@ -246,7 +246,14 @@ def table1(out: str, steps: int = DEFAULT_STEPS, seeds: int = 3, br_mult: float 
                       "overrides": list(overrides or []), "rows": rows}
             _write(out, result)  # after every method, so partial results can be read
         if cross and len(rows) > 1:
-            _cross_check(out, plans, rows, team, br_seeds, log)
+            from zacl.experiments.crossplay import CrossPlayError
+
+            try:
+                _cross_check(out, plans, rows, team, br_seeds, log)
+            except (CrossPlayError, OSError, ValueError, KeyError) as e:
+                # the table stands without it: say so in it rather than lose the run
+                result["cross_error"] = f"{type(e).__name__}: {e}"
+                log(f"cross-play not done: {result['cross_error']}")
             _write(out, result)
         return result
 
@@ -272,7 +279,9 @@ def _cross_check(out, plans, rows, team, br_seeds, log):
             own.append(len(dirs))
             dirs.append(_br_dir(run_dir, r["policy"], k))
         targets.append((run_dir, r["policy"], own))
-    key = []
+    from zacl.experiments.crossplay import CROSS_KEY, EPISODES, SCREEN, TOP
+
+    key = [[SCREEN, TOP, EPISODES, CROSS_KEY]]
     for d in dirs:
         with open(os.path.join(d, "exploit.json")) as fh:
             key.append(record_key(json.load(fh)))
@@ -367,7 +376,11 @@ def _write(out: str, result: dict) -> None:
             "episodes); per training seed the larger of the row's own strongest response "
             "and that re-evaluation counts ('ours'), the row's own responses alone are in "
             "'own responses only', and 'cross-play's best' names where the best "
-            "re-evaluated response came from.")
+            "re-evaluated response came from (its budget may differ from the row's: 'BR "
+            "steps' and 'BRs still improving' are the row's own responses').")
+    elif result.get("cross_error"):
+        lines[-1] += (" Cross-play (every frozen policy against every response of the "
+                      f"table) was not done: {result['cross_error']}")
     own_col = " own responses only |" if crossed else ""
     lines += [
         "",
@@ -383,8 +396,8 @@ def _write(out: str, result: dict) -> None:
                if crossed else "")
         by = ""
         if crossed:
-            src = [os.path.basename(os.path.dirname(b.split("[")[0])) + "/" +
-                   os.path.basename(b.split("[")[0]) for b in r["cross_by"]]
+            src = [os.path.basename(os.path.dirname(b.rsplit("[", 1)[0])) + "/" +
+                   os.path.basename(b.rsplit("[", 1)[0]) for b in r["cross_by"]]
             by = " " + ", ".join(dict.fromkeys(src)) + " |"
         lines.append(f"| {r['method']} | {r['frozen_policy']} | {r['mean']:.1f} "
                      f"[{r['ci'][0]:.1f}, {r['ci'][1]:.1f}] |{own} {ours.get(i, '-')} | "
