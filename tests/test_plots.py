@@ -178,7 +178,8 @@ def test_plot_table1(tmp_path):
     rows = [
         {"method": "zacl", "mean": 12.0, "std": 2.0, "paper": 10.5, "samples": 15_000_000},
         {"method": "sp", "mean": 30.0, "std": 4.0, "paper": 28.0, "samples": 15_000_000},
-        {"method": "fsp", "mean": 25.0, "std": 1.0, "paper": None, "samples": "15M"},
+        {"method": "fsp", "mean": 25.0, "std": 1.0, "paper": None, "samples": "15M",
+         "own": 21.0},  # cross-play raised it from 21 (its own responses)
     ]
     out = tmp_path / "table1.png"
     assert plot_table1(rows, str(out)) == str(out)

@@ -420,7 +420,8 @@ def _write(out: str, result: dict) -> None:
         from zacl.viz.plots import plot_runs, plot_table1
 
         plot_table1([{"method": r["method"], "mean": r["mean"], "ci": r["ci"],
-                      "paper": r["paper"], "samples": r["samples"]} for r in rows],
+                      "paper": r["paper"], "samples": r["samples"],
+                      "own": r.get("own_mean")} for r in rows],
                     os.path.join(out, "table1.png"),
                     title=f"Exploitability of the {result['team']}, {result['env']} (lower is "
                     "better)")

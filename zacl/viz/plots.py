@@ -504,7 +504,9 @@ def plot_table1(rows: Sequence[dict], out_png: str,
 
     ``rows``: dicts with ``method``, ``mean``, ``ci`` (the 95% interval ``(lo, hi)``, drawn
     as the error bar) or ``std`` (mean +- std), ``paper`` (a float, or None when the paper
-    has no number) and ``samples`` (training env steps, shown under the method name).
+    has no number), ``samples`` (training env steps, shown under the method name) and
+    optionally ``own`` (Table 1's figure from the row's own responses alone, when
+    cross-play counts too: a white diamond on the bar).
     Returns ``out_png``.
     """
     if not rows:
@@ -530,6 +532,10 @@ def plot_table1(rows: Sequence[dict], out_png: str,
     for b, m, s in zip(bars, ours, err[1], strict=True):
         ax.annotate(f"{m:.1f}", (b.get_x() + b.get_width() / 2, m + s), ha="center",
                     va="bottom", fontsize=8, xytext=(0, 2), textcoords="offset points")
+    own = [i for i, r in enumerate(rows) if r.get("own") is not None]
+    if own:  # the row's own responses alone, where cross-play raised the bar
+        ax.plot(x[own] - width / 2, [float(rows[i]["own"]) for i in own], "D", ls="none",
+                mfc="white", mec="k", ms=6, zorder=3, label="own responses only")
     paper = [r.get("paper") for r in rows]
     have = [i for i, p in enumerate(paper) if p is not None]
     if have:
