@@ -7,7 +7,7 @@ done (:mod:`zacl.experiments.crossplay`). This script does the same over any
 and prints each policy's own figure (the strongest of its own responses, as the table
 reports it) beside the cross-play's.
 
-    PYTHONPATH=/work/t1-code python benchmarks/cross_br.py /work/runs/table1-15M-lane1 \\
+    python benchmarks/cross_br.py /work/runs/table1-15M-lane1 \\
         /work/runs/table1-15M-lane2 --out /work/runs/table1-cross
 
 Writes ``cross.json`` and ``cross.md`` to ``--out``. Inference only; all responses must
