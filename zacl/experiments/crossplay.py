@@ -32,8 +32,6 @@ import os
 
 import numpy as np
 
-#: the evaluation keys of :func:`zacl.evaluation.exploit.exploit` (seed s: 20000 + s)
-EXPLOIT_KEY = 20_000
 CROSS_KEY = 50_000
 #: how close (relative, or absolute below 1) a replayed record must come to its figure
 REPLAY_RTOL = 1e-3
@@ -147,7 +145,7 @@ def cross_play(br_dirs: list[str], targets: list[tuple[str, str, list[int]]],
     every responder's screening figure."""
     import jax
 
-    from zacl.evaluation.exploit import frozen_policy
+    from zacl.evaluation.exploit import EVAL_KEY, frozen_policy
     from zacl.train import load_run, load_state
 
     if episodes < 1000:
@@ -173,7 +171,7 @@ def cross_play(br_dirs: list[str], targets: list[tuple[str, str, list[int]]],
                 if s >= len(rec["per_seed"]):
                     raise CrossPlayError(f"{br_dirs[i]}: has {len(rec['per_seed'])} seeds, "
                                          f"{run_dir} more")
-                got = float(resp.play(jax.random.PRNGKey(EXPLOIT_KEY + s), fp, fw,
+                got = float(resp.play(jax.random.PRNGKey(EVAL_KEY + s), fp, fw,
                                       [first[i] + s], int(rec["episodes_per_seed"])).mean())
                 want = float(rec["per_seed"][s])
                 if abs(got - want) > REPLAY_RTOL * max(1.0, abs(want)):
