@@ -99,13 +99,14 @@ def _env_run(env, batch: int, steps: int, fresh_resets: bool):
     return run
 
 
-def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2,
-                           log=None, plain: bool = False, **overrides):
-    """Training env steps/s of ``algo`` with the env's defaults (and ``overrides``), one
-    seed: the compiled chunk that ``zacl train``'s host loop runs (``iters`` iterations per
-    call, vmapped over the seed, each skippable by ``lax.cond``, with the stop poll and the
-    non-finite check), timed over whole calls. ``plain``: time ``iters`` bare scanned
-    iterations instead (what the chunk adds shows as the ratio of the two)."""
+def compiled_chunk(env_name: str, algo: str, iters: int = 10, plain: bool = False,
+                   **overrides):
+    """``(call, state, steps_per_call, compile_s)``: the compiled chunk that ``zacl
+    train``'s host loop runs for one seed of ``algo`` with the env's defaults (and
+    ``overrides``), ``iters`` iterations per call (vmapped over the seed, each skippable by
+    ``lax.cond``, with the stop poll and the non-finite check), and its initial state.
+    ``call(state)`` returns the chunk's outputs, the next state first. ``plain``: ``iters``
+    bare scanned iterations instead."""
     from zacl.train import Run, _poll_stop
 
     cfg = TrainConfig.for_env(env_name, algo, iters_per_call=iters, **overrides)
@@ -122,14 +123,27 @@ def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: i
     t = time.perf_counter()
     compiled = fn.lower(ts, *args).compile()
     compile_s = time.perf_counter() - t
+
+    def call(state):
+        return compiled(state, *args)
+
+    return call, ts, iters * tr.steps_per_iteration, compile_s
+
+
+def train_steps_per_second(env_name: str, algo: str, iters: int = 10, repeats: int = 2,
+                           log=None, plain: bool = False, **overrides):
+    """Training env steps/s of ``algo`` with the env's defaults (and ``overrides``), one
+    seed: the compiled chunk that ``zacl train``'s host loop runs (:func:`compiled_chunk`),
+    timed over whole calls. ``plain``: time ``iters`` bare scanned iterations instead (what
+    the chunk adds shows as the ratio of the two)."""
+    call, ts, steps, compile_s = compiled_chunk(env_name, algo, iters, plain, **overrides)
     if log:
         name = algo + (f" ({overrides['network']})" if "network" in overrides else "")
         log(f"  {name}: compiled in {compile_s:.1f} s; timing {iters} iteration(s) per call")
     # warm-up: fills the buffer, so ZACL's cost is the full-buffer cost
-    ts = compiled(ts, *args)[0]
-    dt = _best_time(lambda s: compiled(s, *args), (ts,), repeats)
-    return {"sps": iters * tr.steps_per_iteration / dt, "compile_s": compile_s,
-            "steps_per_call": iters * tr.steps_per_iteration}
+    ts = call(ts)[0]
+    dt = _best_time(call, (ts,), repeats)
+    return {"sps": steps / dt, "compile_s": compile_s, "steps_per_call": steps}
 
 
 def run_bench(env_name: str = "predator-prey", quick: bool = False, log=None,
