@@ -14,11 +14,14 @@ gives what Table 1 reports for it as "own responses only": per training seed the
 response, their mean and 95% bootstrap interval (``responses.strongest``, the function
 ``zacl table1`` uses). The merged table's figure may be higher, from cross-play
 (``benchmarks/cross_br.py`` shows it for the finished responses). A best
-response still improving at the end of its budget trains on (``--br-max-mult``); the
-estimate counts only the budget asked (``--br-mult``), so it is a lower bound then.
+response still improving at the end of its budget trains on (``--br-max-mult``), its
+budget doubled each time: the line says how far it has got, and the estimate counts one
+more doubling for each, so it is a lower bound where a response is still improving after
+that.
 
     python benchmarks/table1_status.py                       # /work/runs/table1-15M-lane{1,2}
-    python benchmarks/table1_status.py DIR [DIR ...] [--steps 15e6 --br-mult 2 --br-seeds 3]
+    python benchmarks/table1_status.py DIR [DIR ...] [--steps 15e6 --br-mult 2 --br-seeds 3
+        --br-max-mult 4]
 """
 
 from __future__ import annotations
@@ -37,6 +40,16 @@ LANES = {"1": tuple(os.environ.get("TABLE1_LANE1", "zacl,selfplay,psro3x").split
 #: rates (env steps/s per seed) assumed for what has not run yet: a best response and a
 #: method's training as one lane per core made them on the 2-core VM (2026-12-18)
 DEFAULT_BR_RATE, DEFAULT_TRAIN_RATE = 16_000.0, 10_000.0
+
+
+def _finished(d: str, budget: int) -> bool:
+    """Whether the run in ``d`` ended at ``budget`` (a response trained on past its record
+    still has the summary of its earlier, shorter budget)."""
+    path = os.path.join(d, "summary.json")
+    if not os.path.isfile(path):
+        return False
+    with open(path) as f:
+        return int(json.load(f).get("env_steps", 0)) >= budget
 
 
 def _progress(d: str) -> tuple[int, int, float | None]:
@@ -59,15 +72,17 @@ def _progress(d: str) -> tuple[int, int, float | None]:
         return 0, budget, None
     done = int(rows[-1]["env_steps"])
     rate = None
-    if len(rows) >= 4 and not os.path.isfile(os.path.join(d, "summary.json")):
+    if len(rows) >= 4 and not _finished(d, budget):
         a, b = rows[-4], rows[-1]
         if b["wall_s"] > a["wall_s"]:
             rate = (b["env_steps"] - a["env_steps"]) / (b["wall_s"] - a["wall_s"])
     return done, budget, rate
 
 
-def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
-    """Lines describing the lane in ``out`` and its estimated seconds left."""
+def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int,
+                br_max_mult: float = 4.0):
+    """Lines describing the lane in ``out`` and its estimated seconds left (a response
+    still improving counts with one more doubling of its budget, up to ``br_max_mult``)."""
     lines, left = [], 0.0
     by_key = {m[0]: m for m in METHODS}
     for key in [m[0] for m in METHODS if m[0] in methods]:  # the order table1 runs them in
@@ -99,9 +114,23 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int):
                         rec = json.load(f)
                     recs.append(rec)
                     mean = sum(rec["per_seed"]) / len(rec["per_seed"])
-                    lines.append(f"    {name}: done, {int(rec['br_steps']) / 1e6:g}M steps, "
-                                 f"return {mean:.1f}" +
-                                 (" (still improving)" if rec["still_improving"] else ""))
+                    rec_steps = int(rec["br_steps"])
+                    line = (f"    {name}: done, {rec_steps / 1e6:g}M steps, return {mean:.1f}"
+                            + (" (still improving)" if rec["still_improving"] else ""))
+                    cap = int(max(br_mult, br_max_mult) * train)
+                    if rec["still_improving"] and rec_steps < cap:
+                        # trains on (responses.best_response): its budget doubled, to the cap
+                        target = min(cap, 2 * rec_steps)
+                        b_done, b_budget, b_rate = _progress(bd)
+                        if b_budget > rec_steps and b_done > rec_steps:  # under way
+                            target = b_budget
+                            line += (f"; training on: {b_done / 1e6:.2f}M of {target / 1e6:g}M"
+                                     + (f" at {b_rate / 1e3:.1f}k/s per seed" if b_rate else ""))
+                        else:
+                            line += f"; to train on to {target / 1e6:g}M"
+                        left += max(0, target - max(b_done, rec_steps)) / (
+                            b_rate or DEFAULT_BR_RATE)
+                    lines.append(line)
                     continue
                 b_done, b_budget, b_rate = _progress(bd)
                 br_budget = b_budget or br_budget  # its own config says, once it started
@@ -128,11 +157,14 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=float, default=PAPER_STEPS, help="training steps per seed")
     ap.add_argument("--br-mult", type=float, default=2.0)
     ap.add_argument("--br-seeds", type=int, default=3)
+    ap.add_argument("--br-max-mult", type=float, default=4.0,
+                    help="the runs' --br-max-mult (default 4, zacl table1's)")
     a = ap.parse_args(argv)
     for out in a.dirs:
         lane = out.rstrip("/")[-1] if out.rstrip("/")[:-1].endswith("-lane") else None
         methods = LANES.get(lane, tuple(m[0] for m in METHODS))
-        lines, left = lane_status(out, methods, a.steps, a.br_mult, a.br_seeds)
+        lines, left = lane_status(out, methods, a.steps, a.br_mult, a.br_seeds,
+                                  a.br_max_mult)
         print(f"{out}: about {left / 3600:.1f} h left at the rates seen")
         print("\n".join(lines))
     return 0

@@ -545,7 +545,7 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     os.symlink(runs / "t-lane1" / "selfplay", runs / "t" / "selfplay")
     shutil.copy(runs / "t-lane1" / "table1.json", runs / "t" / "table1.json")
     status = _bench_module("table1_status")
-    lines, left = status.lane_status(str(runs / "t-lane1"), ["selfplay"], 320, 1.0, 2)
+    lines, left = status.lane_status(str(runs / "t-lane1"), ["selfplay"], 320, 1.0, 2, 1.0)
     assert left == 0 and lines[0] == "  Self-play: training done", lines
     assert [ln.split(":")[1].split(",")[0] for ln in lines[1:3]] == [" done", " done"], lines
     # and what the table reports for it, from the same records
@@ -553,6 +553,17 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     assert len(lines) == 4 and lines[3].startswith("    table (its policy): strongest per "
                                                    "training seed "), lines
     assert f"mean {row['mean']:.1f} [{row['ci'][0]:.1f}, {row['ci'][1]:.1f}]" in lines[3], lines
+    # a response still improving, under a larger --br-max-mult: it is to train on, and counts
+    copy = tmp_path / "status-copy"
+    shutil.copytree(runs / "t-lane1", copy)
+    rec_path = copy / "selfplay" / "br-latest-0" / "exploit.json"
+    rec = json.loads(rec_path.read_text())
+    rec_path.write_text(json.dumps(dict(rec, still_improving=True)))
+    lines, left = status.lane_status(str(copy), ["selfplay"], 320, 1.0, 2, 10.0)
+    doubled = 2 * int(rec["br_steps"]) / 1e6  # (a budget is rounded up to whole iterations)
+    assert left > 0 and lines[1].endswith(f"(still improving); to train on to {doubled:g}M"), \
+        lines
+    assert status.lane_status(str(copy), ["selfplay"], 320, 1.0, 2, 1.0)[1] == 0
     # a table whose first method is still training: no table1.json yet, its run kept anyway
     shutil.copytree(runs / "t-lane1" / "selfplay", runs / "t-early" / "selfplay",
                     ignore=shutil.ignore_patterns("br-*", "summary.json"))
