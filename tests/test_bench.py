@@ -95,3 +95,20 @@ def test_env_benchmark_consumes_every_observation():
     key = jax.random.PRNGKey(0)
     assert bool(jnp.isfinite(jax.jit(_env_run(env, 4, 2, False))(key)))
     assert bool(jnp.isnan(jax.jit(_env_run(marked, 4, 2, False))(key)))
+
+
+def test_python_ab_pairs_each_call_with_its_neighbour_of_the_other_interpreter():
+    """benchmarks/python_ab.py: the A B B A order, and B's speed over A's per neighbouring
+    pair whichever of the two ran first (A's seconds over B's)."""
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "python_ab.py")
+    spec = importlib.util.spec_from_file_location("python_ab", path)
+    ab = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ab)
+    assert ab.order(3) == [0, 1, 1, 0, 0, 1]
+    # A takes 2 s and B 1 s in the first round; in the second B 4 s, A 1 s
+    seq = [1, 0, 0, 1]
+    assert ab.pair_ratios(seq, [1.0, 2.0, 1.0, 4.0]) == [2.0, 0.25]
+    assert ab.pair_ratios(ab.order(2), [2.0, 1.0, 1.0, 2.0]) == [2.0, 2.0]
