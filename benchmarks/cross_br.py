@@ -58,7 +58,7 @@ def main(argv=None) -> int:
         ap.error("--screen, --top and --chunk must be >= 1")
 
     from zacl.experiments.crossplay import cross_play
-    from zacl.experiments.responses import strongest
+    from zacl.experiments.responses import load_record, strongest
     from zacl.experiments.stats import bootstrap_ci
 
     found = finished_responses(args.tables)
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     dirs, targets, owns = [], [], []
     for (run_dir, policy), brs in found.items():
         targets.append((run_dir, policy, list(range(len(dirs), len(dirs) + len(brs)))))
-        recs = [json.load(open(os.path.join(d, "exploit.json"))) for d in brs]
+        recs = [load_record(d) for d in brs]
         owns.append(strongest(recs)["max_br"])
         dirs += brs
     print(f"{len(dirs)} best responses against {len(targets)} frozen policies", flush=True)

@@ -9,7 +9,8 @@ that carry its results:
 
 - its reports (the top-level ``*.json``, ``*.md`` and ``*.png``);
 - every finished best response's record (``METHOD/at-STEPS/br-R/exploit.json``;
-  ``zacl table1``'s ``METHOD/br-POLICY-R/exploit.json``);
+  ``zacl table1``'s ``METHOD/br-POLICY-R/exploit.json``), with its records at earlier
+  budgets when it was trained on (``exploit-STEPS.json`` beside it);
 - per method, the training curve of its last snapshot (``METHOD/at-STEPS/metrics.jsonl``;
   ``zacl table1``'s ``METHOD/metrics.jsonl``);
 - for ``zacl table1`` only, what every training run and best response needs to resume or
@@ -43,7 +44,7 @@ import os
 import shutil
 import sys
 
-from zacl.evaluation.exploit import EXPLOIT_FILE
+from zacl.evaluation.exploit import EARLIER_RE, EXPLOIT_FILE
 from zacl.experiments.responses import RESTORED_FILE
 from zacl.train import CKPT_FILE, CONFIG_FILE, METRICS_FILE, SUMMARY_FILE
 
@@ -81,7 +82,8 @@ def kept_files(comparison: str) -> list[str]:
             for br in sorted(os.listdir(os.path.join(mdir, d))):
                 path = os.path.join(mdir, d, br, EXPLOIT_FILE)
                 if br.startswith("br-") and os.path.isfile(path) and _with_settings(path):
-                    out.append(os.path.join(method, d, br, EXPLOIT_FILE))
+                    out += [os.path.join(method, d, br, n)
+                            for n in (*_earlier(os.path.dirname(path)), EXPLOIT_FILE)]
         with_curve = [d for _, d in snaps if os.path.isfile(os.path.join(mdir, d,
                                                                          "metrics.jsonl"))]
         if with_curve:
@@ -105,13 +107,18 @@ def _run_files(comparison: str, rel: str) -> list[str]:
     out = []
     rec = os.path.join(d, EXPLOIT_FILE)
     if os.path.isfile(rec) and _with_settings(rec):
-        out.append(EXPLOIT_FILE)
+        out += [*_earlier(d), EXPLOIT_FILE]
     if os.path.isfile(os.path.join(d, CKPT_FILE)) and os.path.isfile(os.path.join(d,
                                                                                  CONFIG_FILE)):
         out += [n for n in RUN_STATE_FILES if os.path.isfile(os.path.join(d, n))]
     elif os.path.isfile(os.path.join(d, METRICS_FILE)):
         out.append(METRICS_FILE)
     return [os.path.join(rel, n) for n in out]
+
+
+def _earlier(d: str) -> list[str]:
+    """The names of the records at earlier budgets of the best response in ``d``."""
+    return sorted(n for n in os.listdir(d) if EARLIER_RE.fullmatch(n))
 
 
 def _with_settings(path: str) -> bool:
@@ -215,15 +222,17 @@ def save(runs: str, into: str, log=print, rerender: bool = True) -> int:
 
 
 def _mirror(src: str, dst: str, files: list[str]) -> int:
-    """Remove from ``dst`` the :data:`MIRRORED` files of each run directory that ``src`` has
-    (a subdirectory with a config.json) but ``files`` does not name; how many."""
+    """Remove from ``dst`` the :data:`MIRRORED` files (and earlier records) of each run
+    directory that ``src`` has (a subdirectory with a config.json) but ``files`` does not
+    name; how many."""
     keep, removed = set(files), 0
     for top, _, names in os.walk(dst):
         rel_dir = os.path.relpath(top, dst)
         if rel_dir == "." or not os.path.isfile(os.path.join(src, rel_dir, CONFIG_FILE)):
             continue
         for f in names:
-            if f in MIRRORED and os.path.join(rel_dir, f) not in keep:
+            if (f in MIRRORED or EARLIER_RE.fullmatch(f)) and \
+                    os.path.join(rel_dir, f) not in keep:
                 os.unlink(os.path.join(top, f))
                 removed += 1
     return removed

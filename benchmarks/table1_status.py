@@ -9,15 +9,16 @@ results, and an estimate of the hours left in each lane at the rates seen.
 
 A finished best response's "return" is its evaluation (``exploit.json``: 1000 episodes per
 training seed), averaged over the frozen run's training seeds; it is one best-response
-seed's figure. Once every best-response seed of a frozen policy is done, a "table" line
-gives what Table 1 reports for it as "own responses only": per training seed the strongest
-response, their mean and 95% bootstrap interval (``responses.strongest``, the function
-``zacl table1`` uses). The merged table's figure may be higher, from cross-play
-(``benchmarks/cross_br.py`` shows it for the finished responses). A best
-response still improving at the end of its budget trains on (``--br-max-mult``), its
-budget doubled each time: the line says how far it has got, and the estimate counts one
-more doubling for each, so it is a lower bound where a response is still improving after
-that.
+seed's figure, at its last budget. A response trained on that has a better evaluation at an
+earlier budget against some training seed says so ("best over its budgets", the figure the
+table counts: ``responses.with_earlier``). Once every best-response seed of a frozen policy
+is done, a "table" line gives what Table 1 reports for it as "own responses only": per
+training seed the strongest response, their mean and 95% bootstrap interval
+(``responses.strongest``, the function ``zacl table1`` uses). The merged table's figure may
+be higher, from cross-play (``benchmarks/cross_br.py`` shows it for the finished responses).
+A best response still improving at the end of its budget trains on (``--br-max-mult``), its
+budget doubled each time: the line says how far it has got, and the estimate counts one more
+doubling for each, so it is a lower bound where a response is still improving after that.
 
     python benchmarks/table1_status.py                       # /work/runs/table1-15M-lane{1,2}
     python benchmarks/table1_status.py DIR [DIR ...] [--steps 15e6 --br-mult 2 --br-seeds 3
@@ -31,7 +32,7 @@ import json
 import os
 import sys
 
-from zacl.experiments.responses import strongest
+from zacl.experiments.responses import load_record, strongest
 from zacl.experiments.table1 import METHODS, PAPER_STEPS
 
 #: the lanes of benchmarks/table1.sh (its TABLE1_LANE1 / TABLE1_LANE2, read here too)
@@ -110,13 +111,16 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int,
                 bd = os.path.join(d, name)
                 rec_path = os.path.join(bd, "exploit.json")
                 if os.path.isfile(rec_path):
-                    with open(rec_path) as f:
-                        rec = json.load(f)
+                    rec = load_record(bd)
                     recs.append(rec)
-                    mean = sum(rec["per_seed"]) / len(rec["per_seed"])
+                    final = rec["final_per_seed"]
+                    mean = sum(final) / len(final)
                     rec_steps = int(rec["br_steps"])
                     line = (f"    {name}: done, {rec_steps / 1e6:g}M steps, return {mean:.1f}"
                             + (" (still improving)" if rec["still_improving"] else ""))
+                    if rec["per_seed"] != final:  # a training seed's best is from earlier
+                        line += (f", best over its budgets "
+                                 f"{sum(rec['per_seed']) / len(final):.1f}")
                     cap = int(max(br_mult, br_max_mult) * train)
                     if rec["still_improving"] and rec_steps < cap:
                         # trains on (responses.best_response): its budget doubled, to the cap

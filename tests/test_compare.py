@@ -194,7 +194,12 @@ def test_a_still_improving_best_response_trains_on_exactly_and_stale_settings_ar
         "minibatches", 2)
     b = best_response(frozen, "prey", 1280, str(tmp_path / "b"), 7, overrides=over,
                       progress=False, log=lambda *a: None)
-    assert a["per_seed"] == b["per_seed"]  # training on is exact
+    assert a["final_per_seed"] == b["per_seed"]  # training on is exact
+    # each budget's record is kept, and per training seed the best evaluation counts
+    early = [json.loads((tmp_path / "a" / f"exploit-{n}.json").read_text()) for n in (320, 640)]
+    assert [e["br_steps"] for e in early] == [320, 640]
+    assert a["per_seed"] == np.max([e["per_seed"] for e in early] + [b["per_seed"]],
+                                   axis=0).tolist()
     pa, pb = (load_state(load_run(str(tmp_path / d)))[0].actor_params for d in "ab")
     assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(pa), jax.tree.leaves(pb),
                                                      strict=True))
@@ -217,7 +222,36 @@ def test_a_still_improving_best_response_trains_on_exactly_and_stale_settings_ar
     assert d["config"]["checkpoint_every"] == 7 and c["config"]["checkpoint_every"] != 7
     assert any("other settings: checkpoint_every=" in m for m in logged), logged
     old = json.loads((tmp_path / "superseded-c" / "exploit.json").read_text())
-    assert old == c  # nothing is lost
+    assert old == {k: v for k, v in c.items() if k not in ("final_per_seed", "per_seed_steps")}
+
+
+def test_a_response_that_got_worse_by_training_on_keeps_its_earlier_better_figure(tmp_path):
+    """FSP's br-mixture-1 at the paper's budget fell from 369.3 to 247.6 against training
+    seed 0 between 30M and 60M steps: its 30M evaluation, a valid lower bound, counts."""
+    from zacl.experiments.responses import load_record, strongest, with_earlier
+
+    d = tmp_path / "br-mixture-1"
+    d.mkdir()
+    final = dict(_record([247.6, 443.5, 229.1], still=True, steps=60), frozen_sha256="f")
+    (d / "exploit.json").write_text(json.dumps(final))
+    (d / "exploit-30.json").write_text(json.dumps(
+        dict(_record([369.3, 425.3, 370.3], still=True, steps=30), frozen_sha256="f")))
+    # against other frozen policies, or at the final budget again: does not count
+    (d / "exploit-15.json").write_text(json.dumps(
+        dict(_record([999.0, 999.0, 999.0], still=True, steps=15), frozen_sha256="other")))
+    (d / "exploit-60.json").write_text(json.dumps(
+        dict(_record([999.0, 999.0, 999.0], still=True, steps=60), frozen_sha256="f")))
+    rec = load_record(str(d))
+    assert rec["per_seed"] == [369.3, 443.5, 370.3]
+    assert rec["per_seed_steps"] == [30, 60, 30] and rec["final_per_seed"] == final["per_seed"]
+    assert rec["br_steps"] == 60 and rec["still_improving"]  # the last budget's, as before
+    assert with_earlier(rec, str(d)) == rec  # idempotent
+    other = dict(_record([300.0, 400.0, 380.0], still=False, steps=60), per_seed_steps=[60] * 3)
+    s = strongest([rec, other])
+    assert s["max_br"] == [369.3, 443.5, 380.0] and s["from_earlier"] == 2
+    # with only the final record, nothing changes
+    (d / "exploit-30.json").unlink()
+    assert load_record(str(d))["per_seed"] == final["per_seed"]
 
 
 def test_a_best_response_made_with_other_settings_is_moved_aside_not_lost(tmp_path):
@@ -564,6 +598,15 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     assert left > 0 and lines[1].endswith(f"(still improving); to train on to {doubled:g}M"), \
         lines
     assert status.lane_status(str(copy), ["selfplay"], 320, 1.0, 2, 1.0)[1] == 0
+    # a better evaluation at an earlier budget: shown, as the figure the table counts
+    (copy / "selfplay" / "br-latest-0" / "exploit-160.json").write_text(json.dumps(dict(
+        rec, br_steps=160, per_seed=[v + 10.0 for v in rec["per_seed"]])))
+    line = status.lane_status(str(copy), ["selfplay"], 320, 1.0, 2, 1.0)[0][1]
+    best = sum(rec["per_seed"]) / len(rec["per_seed"]) + 10.0
+    assert line.endswith(f", best over its budgets {best:.1f}"), line
+    # an earlier, weaker record in the runs: kept and restored with its response
+    (runs / "t-lane1" / "selfplay" / "br-latest-0" / "exploit-160.json").write_text(
+        json.dumps(dict(rec, br_steps=160, per_seed=[v - 10.0 for v in rec["per_seed"]])))
     # a table whose first method is still training: no table1.json yet, its run kept anyway
     shutil.copytree(runs / "t-lane1" / "selfplay", runs / "t-early" / "selfplay",
                     ignore=shutil.ignore_patterns("br-*", "summary.json"))
@@ -571,6 +614,7 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     rel = sorted(os.path.relpath(os.path.join(t, f), kept) for t, _, fs in os.walk(kept)
                  for f in fs)
     assert "t-lane1/selfplay/br-latest-1/exploit.json" in rel
+    assert "t-lane1/selfplay/br-latest-0/exploit-160.json" in rel
     assert "t-lane1/selfplay/metrics.jsonl" in rel and "t-lane1/table1.md" in rel
     assert not any(r.startswith("t/selfplay") for r in rel)  # the link is not copied
     for d in ("t-lane1/selfplay", "t-lane1/selfplay/br-latest-0"):
@@ -579,6 +623,7 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     assert "t-early/selfplay/checkpoint.npz" in rel and "t-early/selfplay/config.json" in rel
     shutil.rmtree(runs)
     assert keep.restore(str(runs), str(kept), log=lambda *a: None) > 0
+    assert (runs / "t-lane1" / "selfplay" / "br-latest-0" / "exploit-160.json").is_file()
     # best response 1 as if the machine had stopped before it finished: its checkpoint only
     br1 = runs / "t-lane1" / "selfplay" / "br-latest-1"
     for f in ("exploit.json", "summary.json", "restored"):
@@ -699,6 +744,7 @@ def test_keep_results_copies_atomically_mirrors_runs_and_restores_whole_runs(tmp
     (kept / "t" / "selfplay").mkdir(parents=True)
     (kept / "t" / "selfplay" / "checkpoint.npz").write_bytes(b"old")
     (kept / "t" / "selfplay" / "summary.json").write_text("{}")  # of a run cleared since
+    (kept / "t" / "selfplay" / "exploit-5.json").write_text("{}")  # (so was its record)
     assert keep.save(str(runs), str(kept), log=lambda *a: None) == 3
     assert (kept / "t" / "selfplay" / "checkpoint.npz").read_bytes() == b"new"
     assert sorted(p.name for p in (kept / "t" / "selfplay").iterdir()) == [

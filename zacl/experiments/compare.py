@@ -43,6 +43,7 @@ from zacl.experiments.responses import (
     best_response,
     br_seed,
     difference,
+    load_record,
     settled,
     strongest,
     supersede_stale,
@@ -386,10 +387,9 @@ def collect(out: str) -> dict:
         for p, d in snaps:
             brs = []
             for r in range(spec["br_seeds"]):
-                path = os.path.join(mdir, d, f"br-{r}", EXPLOIT_FILE)
-                if os.path.isfile(path):
-                    with open(path) as f:
-                        brs.append(json.load(f))
+                br_dir = os.path.join(mdir, d, f"br-{r}")
+                if os.path.isfile(os.path.join(br_dir, EXPLOIT_FILE)):
+                    brs.append(load_record(br_dir))
             if brs:
                 rows.append({"method": name, "steps": p, **strongest(brs)})
     result = {"spec": spec, "rows": rows, "pairs": _pairs(rows)}

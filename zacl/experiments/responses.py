@@ -6,6 +6,15 @@ per training seed the strongest of them counts (exploitability is a maximum over
 responses; a weak one only bounds it from below). :func:`best_response` trains, resumes or
 reads one of them; :func:`strongest` summarises several; :func:`difference` compares two
 methods' strongest-response figures over training seeds.
+
+A response trained on to a larger budget keeps its earlier records
+(``exploit-STEPS.json``), and per training seed its best evaluation over its budgets
+counts (:func:`with_earlier`): every evaluation is a lower bound on the exploitability, and
+training on can make a response worse (FSP's ``br-mixture-1`` at the paper's budget went
+from 369.3 to 247.6 against training seed 0 between 30M and 60M steps). Like the maximum
+over responses, the maximum over budgets is of evaluations of 1000 episodes each, so it is
+biased up by their noise (a few units of return here); cross-play's fresh re-evaluation
+(:mod:`zacl.experiments.crossplay`) is of the final budget only, whose checkpoint is kept.
 """
 
 from __future__ import annotations
@@ -68,7 +77,7 @@ def best_response(frozen_dir: str, team: str, steps: int, out: str, seed: int,
             done = int(rec["br_steps"])
             if settled(rec, steps, cap) or not os.path.isfile(
                     os.path.join(frozen_dir, "checkpoint.npz")):
-                return rec  # (without the snapshot it cannot be trained on here)
+                return with_earlier(rec, out)  # (no snapshot: it cannot be trained on here)
             target = steps if done < steps else min(cap, 2 * done)
             if not ckpt:  # a record kept without its checkpoint: train it from the start
                 shutil.rmtree(out)
@@ -77,6 +86,50 @@ def best_response(frozen_dir: str, team: str, steps: int, out: str, seed: int,
                 f"; training on to {target:,}")
         rec = exploit(frozen_dir, team, target, out, policy=policy, overrides=over,
                       progress=progress, log=log, resume=True)
+
+
+def earlier_records(out: str) -> list[dict]:
+    """The records the best response in ``out`` had at smaller budgets (its
+    ``exploit-STEPS.json``), fewest steps first."""
+    from zacl.evaluation.exploit import EARLIER_RE
+
+    if not os.path.isdir(out):
+        return []
+    found = sorted((int(m.group(1)), n) for n in os.listdir(out)
+                   if (m := EARLIER_RE.fullmatch(n)))
+    recs = []
+    for _, n in found:
+        with open(os.path.join(out, n)) as f:
+            recs.append(json.load(f))
+    return recs
+
+
+def with_earlier(rec: dict, out: str) -> dict:
+    """``rec``, the record of the best response in ``out``, with per training seed its best
+    evaluation over every budget it was trained to (``per_seed``; see the module
+    docstring). Also ``final_per_seed`` (the record's own figures) and ``per_seed_steps``
+    (the budget each figure is from; the final one on a tie). Only earlier records against
+    the same frozen policies (``frozen_sha256``) and with the same training seeds count."""
+    rec = {**rec, "per_seed": list(rec.get("final_per_seed", rec["per_seed"]))}  # (idempotent)
+    steps = int(rec["br_steps"])
+    earlier = [r for r in earlier_records(out) if int(r["br_steps"]) < steps
+               and r.get("frozen_sha256") == rec.get("frozen_sha256")
+               and len(r["per_seed"]) == len(rec["per_seed"])]
+    recs = [rec, *reversed(earlier)]  # newest first: argmax keeps the final one on a tie
+    per = np.array([r["per_seed"] for r in recs], np.float64)
+    k = per.argmax(axis=0)
+    return {**rec, "per_seed": per.max(axis=0).tolist(),
+            "final_per_seed": list(rec["per_seed"]),
+            "per_seed_steps": [int(recs[i]["br_steps"]) for i in k]}
+
+
+def load_record(out: str) -> dict:
+    """The record of the finished best response in ``out`` with its earlier budgets'
+    evaluations (:func:`with_earlier`)."""
+    from zacl.evaluation.exploit import EXPLOIT_FILE
+
+    with open(os.path.join(out, EXPLOIT_FILE)) as f:
+        return with_earlier(json.load(f), out)
 
 
 def trained_on_text(spec: dict) -> str:
@@ -183,7 +236,9 @@ def strongest(brs: list[dict]) -> dict:
     """Summary of best responses to one frozen policy (each an ``exploit.json`` record):
     per training seed the strongest response (``max_br``) and the mean one (``mean_br``),
     their means over training seeds with 95% bootstrap intervals, how many responses were
-    still improving, and the mean gap between the strongest and the weakest."""
+    still improving, the mean gap between the strongest and the weakest, and how many
+    (response, training seed) figures are from an earlier budget than the response's last
+    (``from_earlier``, :func:`with_earlier`)."""
     per = np.array([b["per_seed"] for b in brs])  # (BR seeds, training seeds)
     top, mean_br = per.max(axis=0), per.mean(axis=0)
     return {
@@ -196,6 +251,8 @@ def strongest(brs: list[dict]) -> dict:
         "mean_mean": float(mean_br.mean()), "mean_ci": list(bootstrap_ci(mean_br)),
         "still_improving": sum(bool(b["still_improving"]) for b in brs),
         "br_spread": float(np.mean(top - per.min(axis=0))),
+        "from_earlier": sum(int(s) < int(b["br_steps"]) for b in brs
+                            for s in b.get("per_seed_steps", ())),
     }
 
 
@@ -210,5 +267,6 @@ def difference(a, b, names: tuple[str, str]) -> dict | None:
 
 
 __all__ = ["BR_SEED_OFFSET", "BR_SEED_STRIDE", "DEFAULT_BR_MAX_MULT", "RESTORED_FILE",
-           "best_response", "br_seed", "difference", "saved_config", "settled", "strongest",
-           "supersede_stale", "trained_on_text"]
+           "best_response", "br_seed", "difference", "earlier_records", "load_record",
+           "saved_config", "settled", "strongest", "supersede_stale", "trained_on_text",
+           "with_earlier"]

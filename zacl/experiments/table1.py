@@ -193,7 +193,7 @@ def _row(p, policy, brs, summary):
         "frozen_policy": s["frozen_policy"], "mean": s["max_mean"], "ci": s["max_ci"],
         "std": s["max_std"], "per_seed": s["max_br"], "per_br_seed": s["per_br_seed"],
         "mean_br": s["mean_mean"], "br_seeds": s["br_seeds_done"],
-        "still_improving": s["still_improving"],
+        "still_improving": s["still_improving"], "from_earlier": s["from_earlier"],
         "samples": int(summary["env_steps"]), "payoff_samples": summary.get("payoff_steps", 0),
         "br_samples": s["br_steps"], "br_samples_min": s["br_steps_min"],
         "paper": p["paper"] if primary else None, "paper_std": p["paper_std"] if primary
@@ -367,6 +367,13 @@ def _write(out: str, result: dict) -> None:
             "Paper: 15M samples, 3 seeds, mean (std)." if result["env"] == PAPER_ENV else
             f"The paper has no numbers for {result['env']}."),
     ]
+    earlier = sum(r.get("from_earlier", 0) for r in rows)
+    if earlier:
+        lines[-1] += (
+            " A response trained on keeps its evaluation at each budget, and per training "
+            "seed its best one counts (each is a lower bound): "
+            f"{earlier} of the table's (response, training seed) figures are from an "
+            "earlier budget than the response's last.")
     crossed = all("own_mean" in r for r in rows) and len(rows) > 1
     if crossed:
         lines[-1] += (
