@@ -242,7 +242,8 @@ def restore(runs: str, into: str, log=print) -> int:
     """Copy the kept files back into ``runs`` where they are missing, never overwriting.
 
     A run directory kept with its checkpoint is restored whole or not at all: not where
-    ``runs`` already has a checkpoint for it (that run is live here, and newer), and with
+    ``runs`` already has a checkpoint for it (that run is live here, and newer; only the
+    best response's earlier records it lacks are copied there), and with
     the checkpoint copied last, so a stopped restore leaves no checkpoint without the rest
     and the next restore completes it. Every restored record is marked
     (:data:`RESTORED_FILE`, written before the record) so that it is checked against the
@@ -254,11 +255,12 @@ def restore(runs: str, into: str, log=print) -> int:
         for top, _, files in os.walk(src_root):
             rel_dir = os.path.relpath(top, src_root)
             dst_dir = os.path.normpath(os.path.join(runs, name, rel_dir))
-            if CKPT_FILE in files and os.path.isfile(os.path.join(dst_dir, CKPT_FILE)):
-                continue  # live here: its own files are newer than the kept ones
+            # live here: its own files are newer than the kept ones, but for its earlier
+            # records, which it may lack (benchmarks/earlier_from_git.py put them back)
+            live = CKPT_FILE in files and os.path.isfile(os.path.join(dst_dir, CKPT_FILE))
             for f in sorted(files, key=lambda f: f == CKPT_FILE):  # the checkpoint last
-                if f.endswith(_TMP_SUFFIX):
-                    continue  # a copy a stopped save left behind
+                if f.endswith(_TMP_SUFFIX) or (live and not EARLIER_RE.fullmatch(f)):
+                    continue  # a copy a stopped save left behind, or a live run's file
                 dst = os.path.join(dst_dir, f)
                 if os.path.exists(dst):
                     continue

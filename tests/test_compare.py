@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 
 import jax
 import numpy as np
@@ -208,6 +209,16 @@ def test_a_still_improving_best_response_trains_on_exactly_and_stale_settings_ar
     again = best_response(frozen, "prey", 320, str(tmp_path / "a"), 7, overrides=over,
                           progress=False, log=logged.append, max_steps=1280)
     assert again == a and not logged
+    # a record kept without its checkpoint (a comparison restored from results/) and still
+    # improving: trained again from the start to the next budget, its record kept
+    (tmp_path / "e").mkdir()
+    shutil.copy(tmp_path / "a" / "exploit-320.json", tmp_path / "e" / "exploit.json")
+    (tmp_path / "e" / "exploit-160.json").write_text(json.dumps(dict(early[0], br_steps=160)))
+    e = best_response(frozen, "prey", 320, str(tmp_path / "e"), 7, overrides=over,
+                      progress=False, log=lambda *a: None, max_steps=640)
+    assert e["br_steps"] == 640 and e["final_per_seed"] == early[1]["per_seed"]
+    assert json.loads((tmp_path / "e" / "exploit-320.json").read_text()) == early[0]
+    assert (tmp_path / "e" / "exploit-160.json").is_file()
     # it stopped improving: it is not trained on
     monkeypatch.setattr(exploit, "still_improving", lambda curve: False)
     c = best_response(frozen, "prey", 320, str(tmp_path / "c"), 7, overrides=over,
@@ -248,7 +259,13 @@ def test_a_response_that_got_worse_by_training_on_keeps_its_earlier_better_figur
     assert with_earlier(rec, str(d)) == rec  # idempotent
     other = dict(_record([300.0, 400.0, 380.0], still=False, steps=60), per_seed_steps=[60] * 3)
     s = strongest([rec, other])
-    assert s["max_br"] == [369.3, 443.5, 380.0] and s["from_earlier"] == 2
+    assert s["max_br"] == [369.3, 443.5, 380.0]
+    assert s["from_earlier"] == 1  # seed 0's; seed 2's earlier 370.3 is beaten by 380.0
+    # made with other settings: does not count either
+    (d / "exploit-20.json").write_text(json.dumps(dict(
+        _record([999.0, 999.0, 999.0], still=True, steps=20), frozen_sha256="f",
+        config={"lr": 1.0})))
+    assert load_record(str(d)) == rec
     # with only the final record, nothing changes
     (d / "exploit-30.json").unlink()
     assert load_record(str(d))["per_seed"] == final["per_seed"]
@@ -765,6 +782,11 @@ def test_keep_results_copies_atomically_mirrors_runs_and_restores_whole_runs(tmp
     # live here: a run with a checkpoint of its own gets nothing from the kept copy
     (fresh / "t" / "selfplay" / "metrics.jsonl").unlink()
     assert keep.restore(str(fresh), str(kept), log=lambda *a: None) == 0
+    # but for a best response's earlier record it lacks (benchmarks/earlier_from_git.py)
+    (kept / "t" / "selfplay" / "exploit-7.json").write_text("{}")
+    assert keep.restore(str(fresh), str(kept), log=lambda *a: None) == 1
+    assert (fresh / "t" / "selfplay" / "exploit-7.json").is_file()
+    assert not (fresh / "t" / "selfplay" / "metrics.jsonl").exists()
     # benchmarks/hns_claim.py's layout (zacl, mappo, ...) is not a table: nothing kept
     make_run(runs / "claim" / "zacl", algo="zacl", checkpoint_npz=b"x")
     make_run(runs / "claim" / "mappo", algo="mappo", checkpoint_npz=b"x")

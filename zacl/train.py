@@ -334,9 +334,10 @@ def _jsonable(x):
     return list(x) if isinstance(x, tuple) else x
 
 
-def check_new_run_dir(out: str, resume_hint: bool = False) -> None:
+def check_new_run_dir(out: str, resume_hint: bool = False, keep=None) -> None:
     """Refuse an ``out`` that exists and is not an empty directory. ``resume_hint``: the
-    caller has ``--resume`` (``zacl train``), suggested when ``out`` holds a zacl run."""
+    caller has ``--resume`` (``zacl train``), suggested when ``out`` holds a zacl run.
+    ``keep``: a predicate on file names that may stay (a best response's earlier records)."""
     if not os.path.exists(out):
         return
     if not os.path.isdir(out):
@@ -346,7 +347,7 @@ def check_new_run_dir(out: str, resume_hint: bool = False) -> None:
         raise RunDirError(f"--out: {out} is in use by another zacl run "
                           f"({f'PID {pid}' if pid else 'another process'}); wait for it to "
                           "finish or pick another directory")
-    if not [n for n in os.listdir(out) if n != LOCK_FILE]:
+    if not [n for n in os.listdir(out) if n != LOCK_FILE and not (keep and keep(n))]:
         return  # empty, or left by a run killed before it wrote anything
     if os.path.isfile(os.path.join(out, CONFIG_FILE)):
         hint = (f"use --resume {out} to continue it, or pick another directory" if resume_hint

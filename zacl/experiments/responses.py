@@ -69,7 +69,7 @@ def best_response(frozen_dir: str, team: str, steps: int, out: str, seed: int,
         ckpt = os.path.isfile(os.path.join(out, "checkpoint.npz"))
         if rec is None:
             if os.path.isdir(out) and not ckpt:
-                shutil.rmtree(out)  # killed before its first checkpoint: start again
+                _clear(out)  # killed before its first checkpoint: start again
             target = steps
             if what:
                 log(what)
@@ -79,13 +79,27 @@ def best_response(frozen_dir: str, team: str, steps: int, out: str, seed: int,
                     os.path.join(frozen_dir, "checkpoint.npz")):
                 return with_earlier(rec, out)  # (no snapshot: it cannot be trained on here)
             target = steps if done < steps else min(cap, 2 * done)
-            if not ckpt:  # a record kept without its checkpoint: train it from the start
-                shutil.rmtree(out)
+            if not ckpt:  # a record kept without its checkpoint: train it from the start,
+                _clear(out, done)  # the record kept as an earlier one
             log(f"{out}: " + (f"trained for {done:,} steps, {steps:,} asked" if done < steps
                               else f"still improving after {done:,} steps") +
                 f"; training on to {target:,}")
         rec = exploit(frozen_dir, team, target, out, policy=policy, overrides=over,
                       progress=progress, log=log, resume=True)
+
+
+def _clear(out: str, done: int | None = None) -> None:
+    """Empty the best-response directory ``out`` for training from the start, keeping its
+    earlier records, and its record (of ``done`` steps) as one of them."""
+    from zacl.evaluation.exploit import EARLIER_FILE, EARLIER_RE, EXPLOIT_FILE
+
+    if done is not None:
+        os.replace(os.path.join(out, EXPLOIT_FILE),
+                   os.path.join(out, EARLIER_FILE.format(steps=done)))
+    for n in os.listdir(out):
+        if not EARLIER_RE.fullmatch(n):
+            path = os.path.join(out, n)
+            shutil.rmtree(path) if os.path.isdir(path) else os.unlink(path)
 
 
 def earlier_records(out: str) -> list[dict]:
@@ -109,11 +123,13 @@ def with_earlier(rec: dict, out: str) -> dict:
     evaluation over every budget it was trained to (``per_seed``; see the module
     docstring). Also ``final_per_seed`` (the record's own figures) and ``per_seed_steps``
     (the budget each figure is from; the final one on a tie). Only earlier records against
-    the same frozen policies (``frozen_sha256``) and with the same training seeds count."""
+    the same frozen policies (``frozen_sha256``), settings (``config``) and training seeds
+    count."""
     rec = {**rec, "per_seed": list(rec.get("final_per_seed", rec["per_seed"]))}  # (idempotent)
     steps = int(rec["br_steps"])
     earlier = [r for r in earlier_records(out) if int(r["br_steps"]) < steps
                and r.get("frozen_sha256") == rec.get("frozen_sha256")
+               and r.get("config") == rec.get("config")
                and len(r["per_seed"]) == len(rec["per_seed"])]
     recs = [rec, *reversed(earlier)]  # newest first: argmax keeps the final one on a tie
     per = np.array([r["per_seed"] for r in recs], np.float64)
@@ -236,8 +252,8 @@ def strongest(brs: list[dict]) -> dict:
     """Summary of best responses to one frozen policy (each an ``exploit.json`` record):
     per training seed the strongest response (``max_br``) and the mean one (``mean_br``),
     their means over training seeds with 95% bootstrap intervals, how many responses were
-    still improving, the mean gap between the strongest and the weakest, and how many
-    (response, training seed) figures are from an earlier budget than the response's last
+    still improving, the mean gap between the strongest and the weakest, and for how many
+    training seeds the strongest figure is from an earlier budget than its response's last
     (``from_earlier``, :func:`with_earlier`)."""
     per = np.array([b["per_seed"] for b in brs])  # (BR seeds, training seeds)
     top, mean_br = per.max(axis=0), per.mean(axis=0)
@@ -251,9 +267,14 @@ def strongest(brs: list[dict]) -> dict:
         "mean_mean": float(mean_br.mean()), "mean_ci": list(bootstrap_ci(mean_br)),
         "still_improving": sum(bool(b["still_improving"]) for b in brs),
         "br_spread": float(np.mean(top - per.min(axis=0))),
-        "from_earlier": sum(int(s) < int(b["br_steps"]) for b in brs
-                            for s in b.get("per_seed_steps", ())),
+        "from_earlier": sum(_from_earlier(brs[k], s) for s, k in enumerate(per.argmax(axis=0))),
     }
+
+
+def _from_earlier(rec: dict, s: int) -> bool:
+    """Whether ``rec``'s figure against training seed ``s`` is from an earlier budget."""
+    steps = rec.get("per_seed_steps")
+    return steps is not None and int(steps[s]) < int(rec["br_steps"])
 
 
 def difference(a, b, names: tuple[str, str]) -> dict | None:

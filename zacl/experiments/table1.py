@@ -372,8 +372,8 @@ def _write(out: str, result: dict) -> None:
         lines[-1] += (
             " A response trained on keeps its evaluation at each budget, and per training "
             "seed its best one counts (each is a lower bound): "
-            f"{earlier} of the table's (response, training seed) figures are from an "
-            "earlier budget than the response's last.")
+            f"{earlier} of the table's per-training-seed figures are from an earlier "
+            "budget than their response's last.")
     crossed = all("own_mean" in r for r in rows) and len(rows) > 1
     if crossed:
         lines[-1] += (
