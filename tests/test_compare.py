@@ -652,6 +652,16 @@ def test_a_kept_table1_resumes_on_a_new_machine_without_training_again(tmp_path)
     assert len(resumed) == 1 and "2/2" in resumed[0], logged
     assert sum("(resumed)" in m for m in logged) == 1, logged  # from its kept checkpoint
     assert [r["per_br_seed"] for r in again["rows"]] == [r["per_br_seed"] for r in first["rows"]]
+    # a better evaluation at an earlier budget: the table counts it, and says so
+    br0 = runs / "t-lane1" / "selfplay" / "br-latest-0"
+    rec = json.loads((br0 / "exploit.json").read_text())
+    (br0 / "exploit-160.json").write_text(json.dumps(
+        dict(rec, br_steps=160, per_seed=[v + 1000.0 for v in rec["per_seed"]])))
+    third = table1(str(runs / "t-lane1"), **kw, log=lambda *a: None)
+    assert third["rows"][0]["per_seed"] == [v + 1000.0 for v in rec["per_seed"]]
+    assert third["rows"][0]["from_earlier"] == 2
+    md = (runs / "t-lane1" / "table1.md").read_text()
+    assert "2 of the table's per-training-seed figures are from an earlier budget" in md
 
 
 def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp_path):
@@ -708,6 +718,14 @@ def test_results_kept_in_the_repository_resume_a_comparison_on_a_new_machine(tmp
     assert not any("training" in m or "best response" in m for m in logged)
     assert third["rows"] == first["rows"]
     assert os.path.isfile(runs / "c" / "compare.png")
+    # a better evaluation at an earlier budget counts in the report (and a kept copy)
+    br0 = runs / "c" / "ent" / "at-320" / "br-0"
+    rec = json.loads((br0 / "exploit.json").read_text())
+    (br0 / "exploit-160.json").write_text(json.dumps(
+        dict(rec, br_steps=160, per_seed=[v + 1000.0 for v in rec["per_seed"]])))
+    row = next(r for r in cmp.collect(str(runs / "c"))["rows"] if r["method"] == "ent")
+    assert row["per_br_seed"][0] == [v + 1000.0 for v in rec["per_seed"]]
+    assert row["max_br"] == row["per_br_seed"][0] and row["from_earlier"] == 2
 
 
 @pytest.mark.parametrize("population, groups", [(2, 2), (3, 4), (5, 5)])
