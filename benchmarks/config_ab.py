@@ -15,7 +15,10 @@ A setting whose key starts with ``xla_`` is an XLA compiler option, not a config
 variant's iteration is compiled with it (``compile(compiler_options=...)``), so XLA's own
 choices can be compared in one process too (in its value, ``+`` stands for a comma):
 
-    python benchmarks/config_ab.py algo=zacl "algo=zacl,xla_cpu_experimental_ynn_fusion_type="
+    python benchmarks/config_ab.py "algo=zacl,cpu_ynnpack=true" "algo=zacl,cpu_ynnpack=false"
+
+(``cpu_ynnpack``, a config key since 2026-12-24, is passed as the option that keeps XLA's
+fusions off YNNPACK when false, the default, as ``zacl train`` does.)
 
 Every variant is compiled first, then the rounds take turns over the variants; each figure
 is the best of 2 x 3 back-to-back iterations. It prints both CPU time (the process's, all
@@ -51,9 +54,11 @@ def build(env: str, spec: str):
         cfg = apply_overrides(br_config(src, 1), sets)
         frozen = (1, 1)
     validate(cfg)
-    tr = Run(cfg, 1, 10**12, out="", frozen=frozen).trainer
+    run = Run(cfg, 1, 10**12, out="", frozen=frozen)
+    tr = run.trainer
     ts = jax.jit(tr.init)(jax.random.PRNGKey(0))
     ts = jax.block_until_ready(jax.jit(lambda s: tr.iterate_many(s, 3)[0])(ts))
+    xla = {**run.compiler_options(), **xla}  # cpu_ynnpack, as zacl train compiles it
     fn = jax.jit(tr.iterate)
     return (fn.lower(ts).compile(compiler_options=xla) if xla else fn), ts
 

@@ -113,7 +113,8 @@ def compiled_chunk(env_name: str, algo: str, iters: int = 10, plain: bool = Fals
     run = Run(cfg, 1, iters * 10**9, out="")  # nothing is written
     tr = run.trainer
     if plain:
-        fn = jax.jit(lambda s: tr.iterate_many(s, iters))
+        fn = jax.jit(lambda s: tr.iterate_many(s, iters),
+                     compiler_options=run.compiler_options() or None)  # as zacl train's
         ts = tr.init(jax.random.PRNGKey(0))
         args = ()
     else:

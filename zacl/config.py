@@ -106,6 +106,10 @@ class TrainConfig:
     buffer_snapshot_every: int = 100  # iterations between buffer snapshots (0 = none)
     devices: int = 1  # shard the seed axis (or each seed's envs) over this many devices
     shard: str = "seeds"  # what devices > 1 splits: "seeds", or "envs" (data-parallel)
+    # XLA:CPU: the training program's fusions on YNNPACK (XLA's default) or not (products on
+    # Eigen); predator-prey's default is false (faster there, slower for hide-and-seek's
+    # attention networks: docs/design.md); ignored on other platforms
+    cpu_ynnpack: bool = True
 
     def resolved(self) -> TrainConfig:
         """Fill the algo-dependent defaults (curriculum switch, ensemble size)."""
@@ -158,13 +162,14 @@ NETWORKS = ("mlp", "attention", "mlp_lstm", "attention_lstm")
 
 #: for config keys added after zacl 0.1, the value that behaves as 0.1 did (runs saved
 #: without the key resume as they were trained)
-LEGACY_DEFAULTS = {"ensemble_targets": "shared", "shuffle": "sort"}
+LEGACY_DEFAULTS = {"ensemble_targets": "shared", "shuffle": "sort", "cpu_ynnpack": True}
 
 #: defaults changed after runs were made with the old one: key -> (old default, new
 #: default). A run made with the old default still counts as one of the new default's
 #: settings (:func:`same_settings`), so a comparison or table started before the change
 #: keeps its runs and best responses, and resumes them with the setting they were made with.
-CHANGED_DEFAULTS: dict[str, tuple] = {"shuffle": ("sort", "feistel")}
+CHANGED_DEFAULTS: dict[str, tuple] = {"shuffle": ("sort", "feistel"),
+                                      "cpu_ynnpack": (True, False)}
 
 
 def same_settings(have: TrainConfig, want: TrainConfig) -> bool:
@@ -256,6 +261,11 @@ KEY_HELP = {
     "rnad_eta": "R-NaD reward-transform strength eta",
     "rnad_reg_every": "iterations between R-NaD regularisation-policy updates",
     "iters_per_call": "iterations per jitted call (= per log point)",
+    "cpu_ynnpack": "on the CPU, let XLA put the training program's fusions on YNNPACK "
+                   "(true: XLA's default) or not (false: matrix products on Eigen; "
+                   "predator-prey's default since 2026-12-24, 1.16x faster on one device, "
+                   "as fast split over the cores; hide-and-seek's attention networks are "
+                   "0.85x with it); runs made before keep theirs when they resume",
     "checkpoint_every": "iterations between checkpoints",
     "buffer_snapshot_every": "iterations between snapshots of the curriculum buffer's "
                              "entity positions and scores in buffers/ (zacl density); 0: none",

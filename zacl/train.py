@@ -33,6 +33,7 @@ import json
 import math
 import os
 import signal
+import sys
 import threading
 import time
 
@@ -61,7 +62,8 @@ from zacl.rundir import (
 from zacl.trainer import Trainer, TrainState
 
 __all__ = ["Run", "RunDirError", "NonFiniteError", "train", "load_run", "load_state",
-           "check_new_run_dir", "evaluate_run", "format_summary", "auto_devices"]
+           "check_new_run_dir", "evaluate_run", "format_summary", "auto_devices",
+           "YNN_OPTION", "ynnpack_off_options"]
 
 CONFIG_FILE, METRICS_FILE, CKPT_FILE, SUMMARY_FILE = (
     "config.json", "metrics.jsonl", "checkpoint.npz", "summary.json")
@@ -136,6 +138,13 @@ class Run:
                 raise ConfigError("--seeds", f"{self.seeds} seeds cannot be split evenly over "
                                   f"{self.cfg.devices} devices")
             self.mesh = Mesh(np.array(devs[: self.cfg.devices]), ("seeds",))
+
+    def compiler_options(self) -> dict:
+        """The XLA options the training program is compiled with: on the CPU, with
+        ``cpu_ynnpack`` off, no fusions on YNNPACK (:func:`ynnpack_off_options`)."""
+        if self.cfg.cpu_ynnpack or jax.default_backend() != "cpu":
+            return {}
+        return ynnpack_off_options()
 
     # ---- pure parts, batched over seeds ---------------------------------------------------
     def init_state(self):
@@ -272,7 +281,7 @@ class Run:
                                                   jnp.arange(k))
             return ts, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics), done
 
-        return jax.jit(chunk)
+        return jax.jit(chunk, compiler_options=self.compiler_options() or None)
 
     # ---- files ----------------------------------------------------------------------------
     def path(self, name: str) -> str:
@@ -683,9 +692,32 @@ def _poll_stop():
     return _STOP[0]()
 
 
+#: XLA:CPU's option that keeps fusions off YNNPACK (the matrix products go to Eigen)
+YNN_OPTION = "xla_cpu_experimental_ynn_fusion_type"
+_YNN_OFF: list = []  # [options] once probed in this process
+
+
+def ynnpack_off_options() -> dict:
+    """``{YNN_OPTION: ""}``, or ``{}`` (with a warning, once) where this jaxlib does not
+    know the option: it is experimental, and a later XLA may rename or drop it."""
+    if not _YNN_OFF:
+        opts = {YNN_OPTION: ""}
+        try:
+            jax.jit(lambda x: x + 1, compiler_options=opts).lower(jnp.zeros(1)).compile()
+        except Exception as e:  # noqa: BLE001 - any refusal means: not supported here
+            print(f"zacl: this jaxlib does not take the XLA option {YNN_OPTION} "
+                  f"({type(e).__name__}); training compiles with XLA's defaults",
+                  file=sys.stderr)
+            opts = {}
+        _YNN_OFF.append(opts)
+    return dict(_YNN_OFF[0])
+
+
 def _chunk_key(lowered, run: Run) -> str:
-    """The program's text and where it runs: equal keys, interchangeable executables."""
+    """The program's text, its compiler options and where it runs: equal keys,
+    interchangeable executables."""
     h = hashlib.sha256(lowered.as_text().encode())
+    h.update(json.dumps(run.compiler_options(), sort_keys=True).encode())
     h.update(repr(run.mesh).encode() if run.mesh is not None else b"one device")
     h.update(repr(jax.devices()).encode())
     return h.hexdigest()
