@@ -261,11 +261,9 @@ KEY_HELP = {
     "rnad_eta": "R-NaD reward-transform strength eta",
     "rnad_reg_every": "iterations between R-NaD regularisation-policy updates",
     "iters_per_call": "iterations per jitted call (= per log point)",
-    "cpu_ynnpack": "on the CPU, let XLA put the training program's fusions on YNNPACK "
-                   "(true: XLA's default) or not (false: matrix products on Eigen; "
-                   "predator-prey's default since 2026-12-24, 1.16x faster on one device, "
-                   "as fast split over the cores; hide-and-seek's attention networks are "
-                   "0.85x with it); runs made before keep theirs when they resume",
+    "cpu_ynnpack": "CPU only: XLA's fusions on YNNPACK (true, XLA's default) or off it "
+                   "(false: products on Eigen; predator-prey's default, 1.16x on one "
+                   "device, tied split over cores; slower for attention networks)",
     "checkpoint_every": "iterations between checkpoints",
     "buffer_snapshot_every": "iterations between snapshots of the curriculum buffer's "
                              "entity positions and scores in buffers/ (zacl density); 0: none",
