@@ -18,7 +18,7 @@ choices can be compared in one process too (in its value, ``+`` stands for a com
     python benchmarks/config_ab.py "algo=zacl,cpu_ynnpack=true" "algo=zacl,cpu_ynnpack=false"
 
 (``cpu_ynnpack``, a config key since 2026-12-24, is passed as the option that keeps XLA's
-fusions off YNNPACK when false, the default, as ``zacl train`` does.)
+fusions off YNNPACK when false, as ``zacl train`` does.)
 
 Every variant is compiled first, then the rounds take turns over the variants; each figure
 is the best of 2 x 3 back-to-back iterations. It prints both CPU time (the process's, all

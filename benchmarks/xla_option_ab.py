@@ -6,9 +6,9 @@ process (issue 14): the same lowered program compiled twice, the two taking turn
 
 ``--devices 2`` (with 2 cores exposed as host devices) is ``zacl train``'s default split of
 one seed's environments over the cores (``shard=envs``); ``--devices 1`` one device. The
-option defaults to ``xla_cpu_experimental_ynn_fusion_type=`` (YNNPACK off, what ``zacl
-train`` does since 2026-12-24: ``cpu_ynnpack=false``); the baseline is XLA's default
-program (``cpu_ynnpack=true``, unless ``--set`` says otherwise). Each round runs
+option defaults to ``xla_cpu_experimental_ynn_fusion_type=`` (YNNPACK off, what ``--set
+cpu_ynnpack=false`` does); the baseline is XLA's default program (``cpu_ynnpack=true``,
+the default, unless ``--set`` says otherwise). Each round runs
 one chunk of ``--iters`` iterations per variant, the order alternating; it prints the
 medians, the best, and every round's speed ratio with the mean's 95% bootstrap interval.
 (``benchmarks/config_ab.py`` compares config variants, or options on one device, with
@@ -45,7 +45,7 @@ def main() -> None:
     from zacl.train import Run, _poll_stop
 
     split = {"devices": args.devices, "shard": "envs"} if args.devices > 1 else {}
-    # the baseline is XLA's default program (zacl's default keeps fusions off YNNPACK)
+    # the baseline is XLA's default program, whatever --set says of cpu_ynnpack before
     cfg = apply_overrides(TrainConfig.for_env(args.env, args.algo, iters_per_call=args.iters,
                                               **split), ["cpu_ynnpack=true", *args.set])
     run = Run(cfg, 1, args.iters * 10**9, out="")

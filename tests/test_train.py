@@ -304,27 +304,20 @@ def test_two_seed_initialisation_returns_for_hide_and_seek_with_three_critics():
     assert out.stdout.strip().endswith("(2,)")
 
 
-def test_the_training_program_keeps_off_ynnpack_unless_asked_and_old_runs_keep_it(
-        tmp_path, monkeypatch, capsys):
-    """cpu_ynnpack (predator-prey's default false): on the CPU the training chunk is
-    compiled with XLA's fusions kept off YNNPACK; true (the default elsewhere) gives XLA's
-    default program. A run saved before the key existed resumes with YNNPACK
-    (LEGACY_DEFAULTS) and still counts as the new default's settings; a jaxlib without the
-    option trains with XLA's defaults and says so."""
+def test_cpu_ynnpack_false_compiles_the_training_program_off_ynnpack(tmp_path, monkeypatch,
+                                                                     capsys):
+    """cpu_ynnpack=false: on the CPU the training chunk is compiled with XLA's fusions kept
+    off YNNPACK; true (the default) gives XLA's default program. A run saved before the key
+    existed resumes with YNNPACK (LEGACY_DEFAULTS); a jaxlib without the option trains with
+    XLA's defaults and says so."""
     import dataclasses
 
     import jax.numpy as jnp
 
-    from zacl.config import same_settings
-
-    assert not TrainConfig.for_env("predator-prey-sacl", "zacl").cpu_ynnpack
-    assert TrainConfig.for_env("hide-and-seek", "zacl").cpu_ynnpack
     cfg = apply_overrides(TrainConfig.for_env("predator-prey", "zacl"), FAST)
     saved = dataclasses.asdict(cfg)
     saved.pop("cpu_ynnpack")
-    old = TrainConfig.from_dict(saved)
-    assert old.cpu_ynnpack and not cfg.cpu_ynnpack
-    assert same_settings(old, cfg) and not same_settings(cfg, old)
+    assert cfg.cpu_ynnpack and TrainConfig.from_dict(saved) == cfg
     texts = {}
     for on in (False, True):
         run = Run(dataclasses.replace(cfg, cpu_ynnpack=on), 1, 8 * 16, str(tmp_path / str(on)))

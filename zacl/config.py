@@ -107,8 +107,8 @@ class TrainConfig:
     devices: int = 1  # shard the seed axis (or each seed's envs) over this many devices
     shard: str = "seeds"  # what devices > 1 splits: "seeds", or "envs" (data-parallel)
     # XLA:CPU: the training program's fusions on YNNPACK (XLA's default) or not (products on
-    # Eigen); predator-prey's default is false (faster there, slower for hide-and-seek's
-    # attention networks: docs/design.md); ignored on other platforms
+    # Eigen: faster for predator-prey on one device, slower for hide-and-seek's attention
+    # networks; docs/design.md); ignored on other platforms
     cpu_ynnpack: bool = True
 
     def resolved(self) -> TrainConfig:
@@ -168,8 +168,7 @@ LEGACY_DEFAULTS = {"ensemble_targets": "shared", "shuffle": "sort", "cpu_ynnpack
 #: default). A run made with the old default still counts as one of the new default's
 #: settings (:func:`same_settings`), so a comparison or table started before the change
 #: keeps its runs and best responses, and resumes them with the setting they were made with.
-CHANGED_DEFAULTS: dict[str, tuple] = {"shuffle": ("sort", "feistel"),
-                                      "cpu_ynnpack": (True, False)}
+CHANGED_DEFAULTS: dict[str, tuple] = {"shuffle": ("sort", "feistel")}
 
 
 def same_settings(have: TrainConfig, want: TrainConfig) -> bool:
@@ -262,8 +261,8 @@ KEY_HELP = {
     "rnad_reg_every": "iterations between R-NaD regularisation-policy updates",
     "iters_per_call": "iterations per jitted call (= per log point)",
     "cpu_ynnpack": "CPU only: XLA's fusions on YNNPACK (true, XLA's default) or off it "
-                   "(false: products on Eigen; predator-prey's default, 1.16x on one "
-                   "device, tied split over cores; slower for attention networks)",
+                   "(false: products on Eigen; predator-prey 1.16x on one device, tied "
+                   "split over cores; attention networks 0.85x)",
     "checkpoint_every": "iterations between checkpoints",
     "buffer_snapshot_every": "iterations between snapshots of the curriculum buffer's "
                              "entity positions and scores in buffers/ (zacl density); 0: none",

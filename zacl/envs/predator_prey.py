@@ -99,9 +99,7 @@ class PredatorPrey(TeamEnv):
     #: training defaults of one algo on this env (TrainConfig.for_env): PSRO's population
     #: chosen by the tuning sweep (benchmarks/sweeps.sh, docs/zerosum.md: 5 beat 3 beyond
     #: noise at 3 seeds x 1M steps)
-    # XLA:CPU with the training program's fusions off YNNPACK: 1.16 [1.13, 1.20]x as fast
-    # on one device, tied split over 2 cores (docs/design.md, "YNNPACK off")
-    config_defaults = {"cpu_ynnpack": False, "algo:psro": {"psro_population": 5}}
+    config_defaults = {"algo:psro": {"psro_population": 5}}
 
     def __init__(self, name: str = "predator-prey", **kwargs):
         cfg = PredatorPreyConfig(**_typed_kwargs(kwargs))
