@@ -35,13 +35,6 @@ def _git(*args: str) -> str:
                           text=True).stdout
 
 
-def _same_settings(a: dict, b: dict) -> bool:
-    """Whether two records of one response were trained with the same settings (its
-    config, less what training on changes: nothing at present, the budget being the run's,
-    not the config's)."""
-    return a.get("config") == b.get("config")
-
-
 def earlier_versions(rel: str) -> dict[int, dict]:
     """{budget: record} of the committed versions of ``rel`` (relative to the repository)
     that are earlier budgets of its current version: the last committed one per budget."""
@@ -56,7 +49,8 @@ def earlier_versions(rel: str) -> dict[int, dict]:
         steps = int(rec.get("br_steps", 0))
         if steps < int(now["br_steps"]) and steps not in found and \
                 rec.get("frozen_sha256") == now.get("frozen_sha256") and \
-                _same_settings(rec, now) and len(rec["per_seed"]) == len(now["per_seed"]):
+                rec.get("config") == now.get("config") and \
+                len(rec["per_seed"]) == len(now["per_seed"]):  # as with_earlier counts them
             found[steps] = rec
     return found
 
