@@ -49,17 +49,24 @@ def serve(way: str) -> None:
         from zacl.bench import expose_host_devices
 
         expose_host_devices(int(over["devices"]))
-    import jax
-
     from zacl.bench import compiled_chunk
 
     call, state, steps, compile_s = compiled_chunk(
         "predator-prey", algo, ITERS, num_envs=ENVS, rollout_len=STEPS, epochs=4,
         minibatches=2, hidden=(64, 64), lr=5e-4, **over)
-    for _ in range(2):  # warm-up: ZACL's buffer full, as in vs_jaxmarl's timing
+    serve_calls(call, state, {"compile_s": compile_s, "steps_per_call": steps})
+
+
+def serve_calls(call, state, info: dict, warmup: int = 2) -> None:
+    """The server's side of :class:`Server`: ``warmup`` calls of ``call(state)`` (whose
+    outputs start with the next state; ZACL's buffer fills, as in vs_jaxmarl's timing), then
+    ``READY`` and ``info`` (with jax's version) as JSON, then one timed call, carrying the
+    state on, for every ``run`` line on stdin."""
+    import jax
+
+    for _ in range(warmup):
         state = jax.block_until_ready(call(state))[0]
-    print("READY " + json.dumps({"compile_s": compile_s, "jax": jax.__version__,
-                                 "steps_per_call": steps}), flush=True)
+    print("READY " + json.dumps({**info, "jax": jax.__version__}), flush=True)
     for line in sys.stdin:
         if line.strip() != "run":
             break
@@ -69,14 +76,14 @@ def serve(way: str) -> None:
 
 
 class Server:
-    """One server process under ``python``; its stderr goes to a temporary file, shown if it
-    fails."""
+    """One server process running ``cmd`` (a command line that ends up in :func:`serve`'s
+    protocol: ``READY {json}``, then one ``{"s": seconds}`` line per ``run`` read), with
+    ``env`` as its environment; its stderr goes to a temporary file, shown if it fails."""
 
-    def __init__(self, python: str, way: str):
+    def __init__(self, cmd: list[str], env: dict | None = None, cwd: str | None = None):
         self.err = tempfile.TemporaryFile(mode="w+")
-        self.p = subprocess.Popen([python, __file__, "--serve", way], stdin=subprocess.PIPE,
-                                  stdout=subprocess.PIPE, stderr=self.err, text=True,
-                                  bufsize=1)
+        self.p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=self.err, text=True, bufsize=1, env=env, cwd=cwd)
         self.info = json.loads(self._line("READY ")[len("READY "):])
 
     def _line(self, prefix: str = "") -> str:
@@ -115,6 +122,43 @@ def pair_ratios(seq: list[int], secs: list[float]) -> list[float]:
     return out
 
 
+def take_turns(make, rounds: int, pairs: int, label: str) -> dict:
+    """Time two servers taking turns: ``pairs`` times, start ``make(0)`` (A) and ``make(1)``
+    (B) (the first to start alternating), ask them for ``rounds`` pairs of calls in
+    :func:`order`, and close them. Returns every call's seconds per side, the speed ratio
+    B / A of each neighbouring pair of calls (each side's ``steps_per_call`` over its
+    seconds), the medians in env steps/s, the 95% bootstrap interval of the ratios' mean and
+    the servers' ``info``; prints each pair of servers' medians and ratios."""
+    from zacl.experiments.stats import bootstrap_ci
+
+    seq = order(rounds)
+    ratios, secs, info = [], [[], []], [None, None]
+    for k in range(pairs):
+        first = k % 2  # which side starts (and compiles) first
+        servers: list = [None, None]
+        try:
+            for p in (first, 1 - first):
+                servers[p] = make(p)
+                info[p] = servers[p].info
+            q = seq if first == 0 else [1 - p for p in seq]  # B A A B when B began
+            s = [servers[p].time_call() for p in q]
+        finally:
+            for sv in servers:
+                if sv is not None:
+                    sv.close()
+        scale = info[1]["steps_per_call"] / info[0]["steps_per_call"]
+        r = [x * scale for x in pair_ratios(q, s)]
+        ratios += r
+        for p, t in zip(q, s, strict=True):
+            secs[p].append(t)
+        sps = [info[p]["steps_per_call"] / statistics.median(secs[p][-rounds:]) for p in (0, 1)]
+        print(f"{label} servers {k + 1}/{pairs}: A {sps[0]:,.0f}, B {sps[1]:,.0f} env steps/s"
+              f" (medians); B / A per pair: {', '.join(f'{x:.2f}' for x in r)}", flush=True)
+    med = [info[p]["steps_per_call"] / statistics.median(secs[p]) for p in (0, 1)]
+    return {"seconds": secs, "ratios_b_over_a": ratios, "median_sps": med,
+            "ci": list(bootstrap_ci(ratios)), "info": info}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("python_a", nargs="?")
@@ -142,42 +186,17 @@ def main() -> None:
     for py in pys:
         if not Path(py).exists():
             ap.error(f"{py}: no such interpreter")
-    from zacl.experiments.stats import bootstrap_ci
-
-    seq = order(a.rounds)
     report = {}
     for w in ways:
-        ratios, secs, info = [], [[], []], [None, None]
-        for k in range(a.pairs):
-            first = k % 2  # which interpreter starts (and compiles) first
-            servers: list = [None, None]
-            try:
-                for p in (first, 1 - first):
-                    servers[p] = Server(pys[p], w)
-                    info[p] = servers[p].info
-                q = seq if first == 0 else [1 - p for p in seq]  # B A A B when B began
-                s = [servers[p].time_call() for p in q]
-            finally:
-                for sv in servers:
-                    if sv is not None:
-                        sv.close()
-            r = pair_ratios(q, s)
-            ratios += r
-            for p, t in zip(q, s, strict=True):
-                secs[p].append(t)
-            steps = info[0]["steps_per_call"]
-            sps = [steps / statistics.median(secs[p][-a.rounds:]) for p in (0, 1)]
-            print(f"{w} servers {k + 1}/{a.pairs}: A {sps[0]:,.0f}, B {sps[1]:,.0f} env steps/s"
-                  f" (medians); B / A per pair: {', '.join(f'{x:.2f}' for x in r)}", flush=True)
-        steps = info[0]["steps_per_call"]
-        med = [steps / statistics.median(secs[p]) for p in (0, 1)]
-        lo, hi = bootstrap_ci(ratios)
+        got = take_turns(lambda p, w=w: Server([pys[p], __file__, "--serve", w]), a.rounds,
+                         a.pairs, w)
+        med, (lo, hi), ratios, info = got["median_sps"], got["ci"], got["ratios_b_over_a"], \
+            got["info"]
         print(f"{w}: A (jax {info[0]['jax']}) {med[0]:,.0f}, B (jax {info[1]['jax']}) "
-              f"{med[1]:,.0f} env steps/s (medians of {len(secs[0])} calls); B / A mean "
-              f"{statistics.fmean(ratios):.3f} [{lo:.3f}, {hi:.3f}] over {len(ratios)} pairs, "
-              f"{sum(x > 1 for x in ratios)} above 1", flush=True)
-        report[w] = {"seconds": secs, "ratios_b_over_a": ratios, "median_sps": med,
-                     "ci": [lo, hi], "info": info}
+              f"{med[1]:,.0f} env steps/s (medians of {len(got['seconds'][0])} calls); B / A "
+              f"mean {statistics.fmean(ratios):.3f} [{lo:.3f}, {hi:.3f}] over {len(ratios)} "
+              f"pairs, {sum(x > 1 for x in ratios)} above 1", flush=True)
+        report[w] = got
     if a.json:
         a.json.write_text(json.dumps(report, indent=1))
 
