@@ -14,6 +14,11 @@
 #   TABLE1_ARGS="--env predator-prey-sacl --steps 3e6 --seeds 3" \
 #     TABLE1_OUT=/work/runs/table1-sacl bash benchmarks/table1.sh   # SACL's layout
 #   TABLE1_LANE1=... TABLE1_LANE2=...          # other methods per lane (comma-separated)
+#   TABLE1_LANE2=rnad,fsp,pfsp TABLE1_LANE3=psro  # a third lane (on core 0 beside lane 1, as
+#     lane n runs on core (n-1) mod cores): a method moved out of a lane goes on in that
+#     lane's directory through a link (OUT-lane3/psro -> OUT-lane2/psro), so nothing is
+#     trained again; the lane that finishes last merges. Used on 2026-12-24 to split lane
+#     2, the longest, when the SACL table's lane gave core 0 back to the main table.
 #
 # Lanes (balanced by best-response steps, which are over 90% of the cost; FSP and PFSP are
 # each measured as two frozen policies, PSRO-3x at 3x the budget):
@@ -35,15 +40,24 @@ ARGS=${TABLE1_ARGS:---paper-budget}
 OUT=${TABLE1_OUT:-$RUNS/table1-15M}
 LANE1=${TABLE1_LANE1:-zacl,selfplay,psro3x}
 LANE2=${TABLE1_LANE2:-rnad,fsp,pfsp,psro}
+LANE3=${TABLE1_LANE3:-}  # a third lane, for methods moved out of the others (see above)
+NLANES=2
+[ -n "$LANE3" ] && NLANES=3
+ALL="$LANE1,$LANE2${LANE3:+,$LANE3}"
+dup=$(echo "$ALL" | tr ',' '\n' | sort | uniq -d | tr '\n' ' ')
+if [ -n "$dup" ]; then
+  echo "table1.sh: $dup in more than one lane (TABLE1_LANE1/2/3)" >&2
+  exit 2
+fi
 mkdir -p "$RUNS"
 source benchmarks/lanes.sh
 restore_results "$RUNS"
 
 # the whole table in OUT: every method's run linked from the lane that made it
-merge_cmd="mkdir -p '$OUT' && for n in 1 2; do for d in '$OUT'-lane\$n/*/; do \
+merge_cmd="mkdir -p '$OUT' && for n in 1 2 3; do for d in '$OUT'-lane\$n/*/; do \
 [ -d \"\$d\" ] || continue; m=\$(basename \"\$d\"); [ -e '$OUT'/\$m ] || \
-ln -s \"\$(cd \"\$d\" && pwd)\" '$OUT'/\$m; done; done && \
-'$ZACL' table1 $ARGS --methods $LANE1,$LANE2 --out '$OUT' --no-progress"
+ln -s \"\$(cd \"\$d\" && pwd -P)\" '$OUT'/\$m; done; done && \
+'$ZACL' table1 $ARGS --methods $ALL --out '$OUT' --no-progress"
 
 if [ "$ACTION" = merge ]; then
   bash -c "$merge_cmd"
@@ -59,15 +73,34 @@ if "$ZACL" table1 --help 2>/dev/null | grep -q -- --no-cross-play; then
 fi
 
 lane() {
-  local n=$1 methods=$2 other=$(( 3 - $1 ))
+  local n=$1 methods=$2 k m others=""
+  # a method moved here from another lane goes on in that lane's directory, through a link
+  mkdir -p "$OUT-lane$n"
+  for m in ${methods//,/ }; do
+    for k in 1 2 3; do
+      if [ "$k" != "$n" ] && [ -d "$OUT-lane$k/$m" ] && [ ! -L "$OUT-lane$k/$m" ] \
+          && [ ! -e "$OUT-lane$n/$m" ]; then
+        ln -s "$OUT-lane$k/$m" "$OUT-lane$n/$m"
+      fi
+    done
+  done
+  for k in $(seq 1 "$NLANES"); do
+    [ "$k" = "$n" ] || others="$others [ -e '$OUT-lane$k/done' ] &&"
+  done
   local cmds="rm -f '$OUT-lane$n/done'; '$ZACL' table1 $ARGS $LANE_ARGS --methods $methods \
 --out '$OUT-lane$n' --no-progress || exit \$?; touch '$OUT-lane$n/done'; \
-if [ -e '$OUT-lane$other/done' ]; then $merge_cmd; fi"
+if $others true; then $merge_cmd; fi"
   start_lane table1 "$n" "$RUNS/table1-lane-$n.log" "$cmds"
 }
-case "${LANES:-1,2}" in
+LANES=${LANES:-$(seq -s, 1 "$NLANES")}
+case "$LANES" in
   *1*) lane 1 "$LANE1" ;;
 esac
-case "${LANES:-1,2}" in
+case "$LANES" in
   *2*) lane 2 "$LANE2" ;;
 esac
+if [ -n "$LANE3" ]; then
+  case "$LANES" in
+    *3*) lane 3 "$LANE3" ;;
+  esac
+fi
