@@ -21,6 +21,7 @@ budget doubled each time: the line says how far it has got, and the estimate cou
 doubling for each, so it is a lower bound where a response is still improving after that.
 
     python benchmarks/table1_status.py                       # /work/runs/table1-15M-lane{1,2}
+    TABLE1_LANE2=rnad,fsp,pfsp TABLE1_LANE3=psro python benchmarks/table1_status.py  # 3 lanes
     python benchmarks/table1_status.py DIR [DIR ...] [--steps 15e6 --br-mult 2 --br-seeds 3
         --br-max-mult 4]
 """
@@ -35,9 +36,14 @@ import sys
 from zacl.experiments.responses import load_record, strongest
 from zacl.experiments.table1 import METHODS, PAPER_STEPS
 
-#: the lanes of benchmarks/table1.sh (its TABLE1_LANE1 / TABLE1_LANE2, read here too)
+#: the lanes of benchmarks/table1.sh (its TABLE1_LANE1 / 2 / 3, read here too; a method
+#: in the third lane is left out of the others' defaults, since it moved there)
+_LANE3 = tuple(m for m in os.environ.get("TABLE1_LANE3", "").split(",") if m)
 LANES = {"1": tuple(os.environ.get("TABLE1_LANE1", "zacl,selfplay,psro3x").split(",")),
          "2": tuple(os.environ.get("TABLE1_LANE2", "rnad,fsp,pfsp,psro").split(","))}
+LANES = {k: tuple(m for m in v if m not in _LANE3) for k, v in LANES.items()}
+if _LANE3:
+    LANES["3"] = _LANE3
 #: rates (env steps/s per seed) assumed for what has not run yet: a best response and a
 #: method's training as one lane per core made them on the 2-core VM (2026-12-18)
 DEFAULT_BR_RATE, DEFAULT_TRAIN_RATE = 16_000.0, 10_000.0
@@ -154,8 +160,8 @@ def lane_status(out: str, methods, steps: float, br_mult: float, br_seeds: int,
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("dirs", nargs="*", default=["/work/runs/table1-15M-lane1",
-                                                "/work/runs/table1-15M-lane2"],
+    ap.add_argument("dirs", nargs="*", default=[f"/work/runs/table1-15M-lane{k}"
+                                                for k in sorted(LANES)],
                     help="the lanes' directories (a name ending in -laneN takes lane N's "
                     "methods, any other all seven)")
     ap.add_argument("--steps", type=float, default=PAPER_STEPS, help="training steps per seed")
