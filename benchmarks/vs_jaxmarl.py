@@ -16,6 +16,14 @@ things it cannot run without: simple_tag's agents see observations of two sizes 
 nothing we time). Each figure comes from a fresh process; the methods take turns, round
 after round, so a change in the machine's load falls on all of them. Run it on a quiet
 machine. Not part of CI.
+
+``--servers [--ways zacl2,mappo2] [--rounds 10] [--pairs 2]``: fresh processes, one figure
+each, spread widely on the 2-core VM (29k-41k for the same ZACL way, process after
+process), so this mode keeps one server process per side, compiled once, and times one call
+of each in turn, A B B A (``benchmarks/python_ab.py``'s method, JaxMARL's IPPO as A and one
+of zacl's ways as B, ``--rounds`` pairs of calls per pair of servers). It prints each way's
+speed over IPPO's, the mean of the pairs' ratios with its 95% bootstrap interval, and the
+target as met (the interval above it), not met (below) or tied.
 """
 
 from __future__ import annotations
@@ -60,6 +68,29 @@ def _best(fn, state, repeats: int):
 
 def worker_ippo(src: Path) -> dict:
     """JaxMARL's IPPO-FF (its ``make_train``) at the matched settings, in JaxMARL's venv."""
+    import jax
+
+    compiled, key, compile_s = _ippo(src)
+    jax.block_until_ready(compiled(key))  # warm-up, as zacl's
+    dt = _best(compiled, key, REPEATS)
+    return {"sps": ENVS * STEPS * ITERS / dt, "compile_s": compile_s, "jax": jax.__version__}
+
+
+def serve_ippo(src: Path) -> None:
+    """``--servers``' JaxMARL side: IPPO-FF compiled once at the matched settings, then one
+    timed call (a whole ``ITERS``-iteration training from the same key) per request
+    (``python_ab.serve_calls``)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from python_ab import serve_calls
+
+    train, key, compile_s = _ippo(src)
+    serve_calls(lambda k: (k, train(k)), key, {"compile_s": compile_s,
+                                               "steps_per_call": ENVS * STEPS * ITERS})
+
+
+def _ippo(src: Path):
+    """``(compiled train, key, compile seconds)``: JaxMARL's IPPO-FF at the matched settings,
+    with simple_tag's observations padded and the logging callback dropped."""
     import importlib.util
 
     os.environ.setdefault("WANDB_MODE", "disabled")
@@ -83,10 +114,7 @@ def worker_ippo(src: Path) -> dict:
     key = jax.random.PRNGKey(0)
     t = time.perf_counter()
     compiled = train.lower(key).compile()
-    compile_s = time.perf_counter() - t
-    jax.block_until_ready(compiled(key))  # warm-up, as zacl's
-    dt = _best(compiled, key, REPEATS)
-    return {"sps": ENVS * STEPS * ITERS / dt, "compile_s": compile_s, "jax": jax.__version__}
+    return compiled, key, time.perf_counter() - t
 
 
 def worker_zacl(algo: str, overrides: dict) -> dict:
@@ -137,8 +165,19 @@ def main() -> None:
                     default=Path.home() / ".cache" / "zacl-vs-jaxmarl" / "venv")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--json", type=Path, help="also write every figure here")
+    ap.add_argument("--servers", action="store_true",
+                    help="one server process per side, calls taking turns (see above)")
+    ap.add_argument("--ways", default="zacl2,mappo2",
+                    help="with --servers: zacl's ways against JaxMARL (python_ab's names: "
+                    "zacl, mappo, zacl2, mappo2)")
+    ap.add_argument("--pairs", type=int, default=2,
+                    help="with --servers: pairs of servers per way, one after the other")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--serve", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.serve == "ippo":
+        serve_ippo(a.jaxmarl_src)
+        return
     if a.worker == "ippo":
         print(json.dumps(worker_ippo(a.jaxmarl_src)))
         return
@@ -155,6 +194,9 @@ def main() -> None:
         ap.error(f"{src} is not a file: pass a JaxMARL checkout or its ippo_ff_mpe.py")
     py = _venv(a.venv)
     me = str(Path(__file__).resolve())
+    if a.servers:
+        _servers(a, py, me, src)
+        return
     ways = {"JaxMARL IPPO": [str(py), me, "--worker", "ippo", "--jaxmarl-src", str(src)]}
     ways |= {w: [sys.executable, me, "--worker", w] for w in ZACL_WAYS}
     figs: dict[str, list[dict]] = {w: [] for w in ways}
@@ -181,6 +223,38 @@ def main() -> None:
         print(f"  target {name}: x{x:.2f}, {'met' if x >= goal else 'not met'}")
     if a.json:
         a.json.write_text(json.dumps({"figures": figs, "median": med}, indent=1))
+
+
+def _servers(a, py: Path, me: str, src: Path) -> None:
+    """``--servers``: JaxMARL's IPPO and each of zacl's ``--ways`` in server processes taking
+    turns call by call (``python_ab.take_turns``); prints each way's speed over IPPO's with the
+    95% bootstrap interval of the pairs' mean ratio, and the targets."""
+    sys.path.insert(0, str(Path(me).parent))
+    from python_ab import WAYS, Server, take_turns
+
+    ways = [w.strip() for w in a.ways.split(",") if w.strip()]
+    bad = [w for w in ways if w not in WAYS]
+    if bad or not ways:
+        raise SystemExit(f"--ways: unknown {bad}; choose from {', '.join(WAYS)}")
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)  # each server sets its own device count
+    cmds = {"ippo": [str(py), me, "--serve", "ippo", "--jaxmarl-src", str(src)]}
+    cmds |= {w: [sys.executable, str(Path(me).parent / "python_ab.py"), "--serve", w]
+             for w in ways}
+    goals = {"zacl": 1.5, "zacl2": 1.5, "mappo": 2.0, "mappo2": 2.0}
+    report = {}
+    for w in ways:
+        got = take_turns(lambda p, w=w: Server(cmds["ippo" if p == 0 else w], env=env),
+                         a.rounds, a.pairs, f"JaxMARL IPPO vs {WAYS[w]}")
+        r, (lo, hi), med = got["ratios_b_over_a"], got["ci"], got["median_sps"]
+        mean = statistics.fmean(r)
+        verdict = "met" if lo >= goals[w] else "not met" if hi < goals[w] else "tied with it"
+        print(f"{WAYS[w]}: {med[1]:,.0f} against JaxMARL IPPO {med[0]:,.0f} env steps/s "
+              f"(medians); x{mean:.2f} [{lo:.2f}, {hi:.2f}] over {len(r)} pairs; target "
+              f"x{goals[w]}: {verdict}", flush=True)
+        report[w] = got
+    if a.json:
+        a.json.write_text(json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":
