@@ -112,3 +112,42 @@ def test_python_ab_pairs_each_call_with_its_neighbour_of_the_other_interpreter()
     seq = [1, 0, 0, 1]
     assert ab.pair_ratios(seq, [1.0, 2.0, 1.0, 4.0]) == [2.0, 0.25]
     assert ab.pair_ratios(ab.order(2), [2.0, 1.0, 1.0, 2.0]) == [2.0, 2.0]
+
+
+def test_python_ab_take_turns_scales_by_each_sides_steps_and_closes_its_servers():
+    """take_turns (python_ab, checkout_ab --servers, vs_jaxmarl --servers): B's speed over A's
+    counts each side's own steps per call, the second pair of servers starts with B, and
+    every server is closed, also when a call fails."""
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "python_ab.py")
+    spec = importlib.util.spec_from_file_location("python_ab", path)
+    ab = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ab)
+    started, closed = [], []
+
+    class Fake:
+        def __init__(self, p, fail=False):
+            self.p, self.fail = p, fail
+            # A: 100 steps in 1 s; B: 300 steps in 2 s, so B is 1.5x A's speed
+            self.info = {"steps_per_call": (100, 300)[p], "jax": "x"}
+            started.append(p)
+
+        def time_call(self):
+            if self.fail:
+                raise RuntimeError("server ended")
+            return (1.0, 2.0)[self.p]
+
+        def close(self):
+            closed.append(self.p)
+
+    got = ab.take_turns(Fake, rounds=2, pairs=2, label="t")
+    assert got["ratios_b_over_a"] == [1.5] * 4
+    assert got["median_sps"] == [100.0, 150.0]
+    assert started == [0, 1, 1, 0] and sorted(closed) == [0, 0, 1, 1]
+    assert len(got["seconds"][0]) == len(got["seconds"][1]) == 4
+    started.clear(), closed.clear()
+    with pytest.raises(RuntimeError):
+        ab.take_turns(lambda p: Fake(p, fail=p == 1), rounds=1, pairs=1, label="t")
+    assert sorted(closed) == [0, 1]
