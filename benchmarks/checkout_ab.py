@@ -25,6 +25,9 @@ it prints the mean of the pairs' speed ratios with its 95% bootstrap interval.
 ``--b-devices D`` (with ``--servers``) times the after checkout as ``zacl train`` runs one
 seed on D cores: its host loop's chunk with the envs split over D host devices
 (``shard=envs``); the before checkout stays on one device, as the code of the time ran.
+The chunk's own work (its ``lax.cond`` per iteration, the stop poll, the non-finite check)
+then counts against the after checkout, so the ratio is the speed a user of ``zacl train``
+sees, not only what the code change and the split gain.
 """
 
 from __future__ import annotations
@@ -127,7 +130,11 @@ def _servers(args, algo: str) -> dict:
         cmd = [sys.executable, os.path.abspath(__file__), "--serve", args.env, algo,
                str(args.iters), str(devices), *[x for s in args.set for x in ("--set", s)]]
         server = Server(cmd, env=env, cwd="/")
-        _check_import(server.info["zacl"], checkout)
+        try:
+            _check_import(server.info["zacl"], checkout)
+        except BaseException:
+            server.close()
+            raise
         return server
 
     return take_turns(make, args.rounds, args.pairs, algo)
@@ -183,6 +190,10 @@ def main() -> int:
     args = ap.parse_args()
     if args.b_devices > 1 and not args.servers:
         ap.error("--b-devices needs --servers")
+    fixed = [x for x in args.set if x.split("=", 1)[0].strip() in
+             ("devices", "shard", "iters_per_call")]
+    if args.b_devices > 1 and fixed:
+        ap.error(f"--set {fixed[0]}: --b-devices sets devices, shard and the chunk's length")
     if args.rounds < 1 or args.pairs < 1 or args.b_devices < 1:
         ap.error("--rounds, --pairs and --b-devices must be at least 1")
     for c in (args.a, args.b):

@@ -97,13 +97,21 @@ class Server:
                 return line
 
     def time_call(self) -> float:
-        self.p.stdin.write("run\n")
+        try:
+            self.p.stdin.write("run\n")
+        except BrokenPipeError:  # it has ended: say why
+            self._line("{")
         return json.loads(self._line("{"))["s"]
 
     def close(self) -> None:
+        """Ask the server to stop (end of its stdin); kill it if it has not within 60 s."""
         if self.p.poll() is None:
-            self.p.stdin.close()
-            self.p.wait(timeout=60)
+            try:
+                self.p.stdin.close()
+                self.p.wait(timeout=60)
+            except (BrokenPipeError, subprocess.TimeoutExpired):
+                self.p.kill()
+                self.p.wait()
         self.err.close()
 
 
@@ -127,12 +135,13 @@ def take_turns(make, rounds: int, pairs: int, label: str) -> dict:
     (B) (the first to start alternating), ask them for ``rounds`` pairs of calls in
     :func:`order`, and close them. Returns every call's seconds per side, the speed ratio
     B / A of each neighbouring pair of calls (each side's ``steps_per_call`` over its
-    seconds), the medians in env steps/s, the 95% bootstrap interval of the ratios' mean and
-    the servers' ``info``; prints each pair of servers' medians and ratios."""
+    seconds), the medians in env steps/s, the 95% bootstrap interval of the ratios' mean, the
+    mean ratio of each pair of servers and the servers' ``info``; prints each pair of
+    servers' medians and ratios."""
     from zacl.experiments.stats import bootstrap_ci
 
     seq = order(rounds)
-    ratios, secs, info = [], [[], []], [None, None]
+    ratios, secs, info, means = [], [[], []], [None, None], []
     for k in range(pairs):
         first = k % 2  # which side starts (and compiles) first
         servers: list = [None, None]
@@ -145,18 +154,25 @@ def take_turns(make, rounds: int, pairs: int, label: str) -> dict:
         finally:
             for sv in servers:
                 if sv is not None:
-                    sv.close()
+                    try:
+                        sv.close()
+                    except OSError as e:  # the other one is closed all the same
+                        print(f"closing a server: {e}", file=sys.stderr)
         scale = info[1]["steps_per_call"] / info[0]["steps_per_call"]
         r = [x * scale for x in pair_ratios(q, s)]
         ratios += r
         for p, t in zip(q, s, strict=True):
             secs[p].append(t)
         sps = [info[p]["steps_per_call"] / statistics.median(secs[p][-rounds:]) for p in (0, 1)]
+        means.append(statistics.fmean(r))
         print(f"{label} servers {k + 1}/{pairs}: A {sps[0]:,.0f}, B {sps[1]:,.0f} env steps/s"
-              f" (medians); B / A per pair: {', '.join(f'{x:.2f}' for x in r)}", flush=True)
+              f" (medians); B / A per pair: {', '.join(f'{x:.2f}' for x in r)} (mean "
+              f"{means[-1]:.3f})", flush=True)
     med = [info[p]["steps_per_call"] / statistics.median(secs[p]) for p in (0, 1)]
+    # The interval treats every pair of calls as independent; the means per pair of servers
+    # ("server_means") show whether one process's luck moved it.
     return {"seconds": secs, "ratios_b_over_a": ratios, "median_sps": med,
-            "ci": list(bootstrap_ci(ratios)), "info": info}
+            "ci": list(bootstrap_ci(ratios)), "server_means": means, "info": info}
 
 
 def main() -> None:

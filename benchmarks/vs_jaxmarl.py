@@ -17,7 +17,8 @@ nothing we time). Each figure comes from a fresh process; the methods take turns
 after round, so a change in the machine's load falls on all of them. Run it on a quiet
 machine. Not part of CI.
 
-``--servers [--ways zacl2,mappo2] [--rounds 10] [--pairs 2]``: fresh processes, one figure
+``--servers [--ways zacl2,mappo2] --rounds 8 [--pairs 2]`` (``--rounds`` defaults to 3, the
+fresh-process mode's; pass more): fresh processes, one figure
 each, spread widely on the 2-core VM (29k-41k for the same ZACL way, process after
 process), so this mode keeps one server process per side, compiled once, and times one call
 of each in turn, A B B A (``benchmarks/python_ab.py``'s method, JaxMARL's IPPO as A and one
@@ -185,6 +186,8 @@ def main() -> None:
         algo, over = ZACL_WAYS[a.worker]
         print(json.dumps(worker_zacl(algo, over)))
         return
+    if a.rounds < 1 or a.pairs < 1:
+        ap.error("--rounds and --pairs must be at least 1")
     if a.jaxmarl_src is None:
         ap.error("--jaxmarl-src is needed (git clone https://github.com/FLAIROx/JaxMARL)")
     src = a.jaxmarl_src

@@ -144,10 +144,20 @@ def test_python_ab_take_turns_scales_by_each_sides_steps_and_closes_its_servers(
 
     got = ab.take_turns(Fake, rounds=2, pairs=2, label="t")
     assert got["ratios_b_over_a"] == [1.5] * 4
-    assert got["median_sps"] == [100.0, 150.0]
+    assert got["median_sps"] == [100.0, 150.0] and got["server_means"] == [1.5, 1.5]
     assert started == [0, 1, 1, 0] and sorted(closed) == [0, 0, 1, 1]
     assert len(got["seconds"][0]) == len(got["seconds"][1]) == 4
     started.clear(), closed.clear()
     with pytest.raises(RuntimeError):
         ab.take_turns(lambda p: Fake(p, fail=p == 1), rounds=1, pairs=1, label="t")
     assert sorted(closed) == [0, 1]
+    closed.clear()
+
+    def second_fails_to_start(p):
+        if p == 1:
+            raise SystemExit("a server ended")
+        return Fake(p)
+
+    with pytest.raises(SystemExit):
+        ab.take_turns(second_fails_to_start, rounds=1, pairs=1, label="t")
+    assert closed == [0]
