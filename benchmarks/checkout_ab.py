@@ -39,6 +39,9 @@ import os
 import subprocess
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from python_ab import Server, serve_calls, summary, take_turns  # noqa: E402 (beside this file)
+
 
 def _worker(env_name: str, algo: str, iters: int, sets: list[str]) -> None:
     import time
@@ -63,9 +66,6 @@ def _serve(env_name: str, algo: str, iters: int, sets: list[str], devices: int) 
     """A server (``--servers``): the checkout's plain ``iterate_many`` on one device, or with
     ``devices`` > 1 (XLA_FLAGS already giving that many host devices) the host loop's chunk
     with the envs split over them; then :func:`python_ab.serve_calls`."""
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from python_ab import serve_calls
-
     import zacl
     from zacl.config import TrainConfig, apply_overrides
 
@@ -117,9 +117,6 @@ def _plain(env_name: str, algo: str, iters: int, sets: list[str]):
 
 def _servers(args, algo: str) -> dict:
     """``--servers``: the two checkouts' servers taking turns (python_ab.take_turns)."""
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from python_ab import Server, take_turns
-
     def make(p: int):
         checkout = (args.a, args.b)[p]
         devices = args.b_devices if p == 1 else 1
@@ -201,15 +198,11 @@ def main() -> int:
             ap.error(f"{c} holds no zacl/ package")
     for algo in args.algos.split(","):
         if args.servers:
-            import statistics
-
             got = _servers(args, algo)
-            (lo, hi), r, med = got["ci"], got["ratios_b_over_a"], got["median_sps"]
+            med = got["median_sps"]
             print(f"{algo} on {args.env}{' ' + ' '.join(args.set) if args.set else ''}: before "
                   f"{med[0]:,.0f}, after {med[1]:,.0f} env steps/s (medians; after on "
-                  f"{args.b_devices} device(s)); after / before mean {statistics.fmean(r):.3f} "
-                  f"[{lo:.3f}, {hi:.3f}] over {len(r)} pairs, {sum(x > 1 for x in r)} above 1",
-                  flush=True)
+                  f"{args.b_devices} device(s)); after / before {summary(got)}", flush=True)
             continue
         ratios = []
         for r in range(args.rounds):

@@ -175,6 +175,15 @@ def take_turns(make, rounds: int, pairs: int, label: str) -> dict:
             "ci": list(bootstrap_ci(ratios)), "server_means": means, "info": info}
 
 
+def summary(got: dict) -> str:
+    """``take_turns``' result in words: the mean ratio, its interval, the pairs above 1 and
+    the means per pair of servers."""
+    r, (lo, hi) = got["ratios_b_over_a"], got["ci"]
+    return (f"mean {statistics.fmean(r):.3f} [{lo:.3f}, {hi:.3f}] over {len(r)} pairs, "
+            f"{sum(x > 1 for x in r)} above 1; per pair of servers "
+            f"{', '.join(f'{m:.3f}' for m in got['server_means'])}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("python_a", nargs="?")
@@ -206,12 +215,10 @@ def main() -> None:
     for w in ways:
         got = take_turns(lambda p, w=w: Server([pys[p], __file__, "--serve", w]), a.rounds,
                          a.pairs, w)
-        med, (lo, hi), ratios, info = got["median_sps"], got["ci"], got["ratios_b_over_a"], \
-            got["info"]
+        med, info = got["median_sps"], got["info"]
         print(f"{w}: A (jax {info[0]['jax']}) {med[0]:,.0f}, B (jax {info[1]['jax']}) "
               f"{med[1]:,.0f} env steps/s (medians of {len(got['seconds'][0])} calls); B / A "
-              f"mean {statistics.fmean(ratios):.3f} [{lo:.3f}, {hi:.3f}] over {len(ratios)} "
-              f"pairs, {sum(x > 1 for x in ratios)} above 1", flush=True)
+              f"{summary(got)}", flush=True)
         report[w] = got
     if a.json:
         a.json.write_text(json.dumps(report, indent=1))

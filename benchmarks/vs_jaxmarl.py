@@ -233,7 +233,7 @@ def _servers(a, py: Path, me: str, src: Path) -> None:
     turns call by call (``python_ab.take_turns``); prints each way's speed over IPPO's with the
     95% bootstrap interval of the pairs' mean ratio, and the targets."""
     sys.path.insert(0, str(Path(me).parent))
-    from python_ab import WAYS, Server, take_turns
+    from python_ab import WAYS, Server, summary, take_turns
 
     ways = [w.strip() for w in a.ways.split(",") if w.strip()]
     bad = [w for w in ways if w not in WAYS]
@@ -249,12 +249,11 @@ def _servers(a, py: Path, me: str, src: Path) -> None:
     for w in ways:
         got = take_turns(lambda p, w=w: Server(cmds["ippo" if p == 0 else w], env=env),
                          a.rounds, a.pairs, f"JaxMARL IPPO vs {WAYS[w]}")
-        r, (lo, hi), med = got["ratios_b_over_a"], got["ci"], got["median_sps"]
-        mean = statistics.fmean(r)
+        (lo, hi), med = got["ci"], got["median_sps"]
         verdict = "met" if lo >= goals[w] else "not met" if hi < goals[w] else "tied with it"
         print(f"{WAYS[w]}: {med[1]:,.0f} against JaxMARL IPPO {med[0]:,.0f} env steps/s "
-              f"(medians); x{mean:.2f} [{lo:.2f}, {hi:.2f}] over {len(r)} pairs; target "
-              f"x{goals[w]}: {verdict}", flush=True)
+              f"(medians); zacl / IPPO {summary(got)}; target x{goals[w]}: {verdict}",
+              flush=True)
         report[w] = got
     if a.json:
         a.json.write_text(json.dumps(report, indent=1))
